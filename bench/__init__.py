@@ -1,0 +1,12 @@
+"""exosim's benchmarks: `exosim bench` runs them all and writes `bench.json`.
+
+Each suite is a function `run(quick: bool) -> dict[str, float]` whose keys carry their units
+(`mj_step_steps_per_s`). Names stay stable across versions: comparisons use them. Ratios are
+measured side by side in the same run, since machines are noisy.
+"""
+
+from bench import mujoco_step
+
+SUITES = {
+    "mujoco_step": mujoco_step.run,
+}
