@@ -1,17 +1,17 @@
 """Segment masses, lengths, centres of mass and inertias from height, mass and sex.
 
-Source: de Leva P (1996). Adjustments to Zatsiorsky-Seluyanov's segment inertia parameters.
-J Biomech 29(9):1223-1230. Table 4 (mass fractions, CoM positions and radii of gyration as fractions
-of segment length) is committed as `exosim/data/deleva1996_{male,female}.csv`, copied from BMClab/BMC
-(`data/BSP{male,female}_ZdeLeva.txt`, CC BY 4.0). Table 1's mean segment lengths (mm) for its
-reference population (stature 1741 mm male, 1735 mm female) are `_DE_LEVA_LENGTHS_MM` below;
+Source: de Leva P (1996). Adjustments to Zatsiorsky-Seluyanov's segment inertia parameters. J
+Biomech 29(9):1223-1230. Table 4 (mass fractions, CoM positions and radii of gyration as fractions
+of segment length) is committed as `exosim/data/deleva1996_{male,female}.csv`, copied from
+BMClab/BMC (`data/BSP{male,female}_ZdeLeva.txt`, CC BY 4.0). Table 1's mean segment lengths (mm) for
+its reference population (stature 1741 mm male, 1735 mm female) are `_DE_LEVA_LENGTHS_MM` below;
 segment lengths scale with height.
 
 Quantities de Leva does not give, each a fraction of height with its source:
 ankle-joint height 0.039 and foot width 0.055 (Drillis & Contini 1966, as tabulated in Winter,
 Biomechanics and Motor Control of Human Movement, Fig. 4.1); inter-hip-joint-centre distance 0.098
-(about 0.17 m at 1.74 m, Harrington et al. 2007); shoulder-joint-centre distance 0.20; heel behind the
-ankle 0.2 foot lengths.
+(about 0.17 m at 1.74 m, Harrington et al. 2007); shoulder-joint-centre distance 0.20; heel behind
+the ankle 0.2 foot lengths.
 
 Model segments: `pelvis` = de Leva's lower trunk (omphalion to mid-hip); `torso` = middle and upper
 trunk, head and both arms lumped into one rigid body hanging at the sides (the model has no arm

@@ -1,10 +1,10 @@
 """The hip exoskeleton's parameters.
 
-The exo is a belt with a back frame on the pelvis, two motor housings on the hip flexion axes and two
-thigh links with cuffs (`assets/mjcf/hip_exo.xml`). In this version the motor axes are aligned with the
-person's hip flexion joints: the motors act on those joints and the encoders read them, so the exo
-adds no joint of its own and no misalignment forces. Defaults describe a portable quasi-direct-drive
-device; published portable hip exos weigh 2.1-3.5 kg.
+The exo is a belt with a back frame on the pelvis, two motor housings on the hip flexion axes and
+two thigh links with cuffs (`assets/mjcf/hip_exo.xml`). In this version the motor axes are aligned
+with the person's hip flexion joints: the motors act on those joints and the encoders read them, so
+the exo adds no joint of its own and no misalignment forces. Defaults describe a portable quasi-
+direct-drive device; published portable hip exos weigh 2.1-3.5 kg.
 """
 
 from __future__ import annotations

@@ -194,7 +194,7 @@ def _attach_exo(spec: mujoco.MjSpec, exo: ExoSpec, dims: BodyDimensions) -> None
         joint = spec.joint(f"hip_flexion_{side}")
         joint.armature += exo.armature_kg_m2
         joint.frictionloss = exo.friction_torque_nm
-        joint.damping = [exo.damping_nm_s_per_rad, 0, 0]  # linear term of (linear, quadratic, cubic)
+        joint.damping = [exo.damping_nm_s_per_rad, 0, 0]  # (linear, quadratic, cubic) terms
         motor_actuator = spec.add_actuator(
             name=f"exo_hip_flexion_{side}", target=f"hip_flexion_{side}",
             trntype=mujoco.mjtTrn.mjTRN_JOINT)
