@@ -24,7 +24,7 @@ EXO_FILE = "hip_exo.xml"
 SIDES = ("l", "r")
 LUMBAR_JOINTS = ("lumbar_extension", "lumbar_bending", "lumbar_rotation")
 LEG_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
-              "ankle_dorsiflexion")
+              "ankle_dorsiflexion", "subtalar_inversion")
 HINGE_JOINTS = LUMBAR_JOINTS + tuple(f"{j}_{s}" for s in SIDES for j in LEG_JOINTS)
 SEGMENTS = ("pelvis", "torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
 FOOT_CONTACTS = ("heel", "mtp_medial", "mtp_lateral", "toe")

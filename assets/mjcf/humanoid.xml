@@ -7,7 +7,8 @@
 
   Frames: x forward, y left, z up. All joint angles are 0 in upright standing.
   Positive directions: hip flexion, adduction, internal rotation; knee flexion; ankle dorsiflexion;
-  lumbar extension, bending to the left, rotation to the left.
+  subtalar inversion; lumbar extension, bending to the left, rotation to the left.
+  The subtalar axis is simplified to the foot's long axis through the ankle joint centre.
   The arms are lumped into the torso (no arm swing). Units: m, kg, rad.
 -->
 <mujoco model="exosim_humanoid">
@@ -37,6 +38,9 @@
       </default>
       <default class="ankle">
         <joint range="-0.87 0.52" axis="0 -1 0"/>  <!-- -50° (plantar) .. 30° (dorsi) -->
+      </default>
+      <default class="subtalar">
+        <joint range="-0.35 0.35"/>                <!-- ±20° inversion / eversion -->
       </default>
       <default class="foot_contact">
         <!-- Only the feet touch the belt: contype 1 meets the belt's conaffinity 1. -->
@@ -81,6 +85,7 @@
           <site name="knee_l"/>
           <body name="foot_l" pos="0 0 -0.434">
             <joint name="ankle_dorsiflexion_l" class="ankle"/>
+            <joint name="subtalar_inversion_l" class="subtalar" axis="-1 0 0"/>
             <inertial pos="0.062 0 -0.041" mass="1.0" diaginertia="0.0010 0.0040 0.0044"/>
             <geom name="foot_l" type="box" pos="0.078 0 -0.045" size="0.129 0.048 0.022"/>
             <geom name="heel_l" class="foot_contact" pos="-0.031 0 -0.047" size="0.021"/>
@@ -109,6 +114,7 @@
           <site name="knee_r"/>
           <body name="foot_r" pos="0 0 -0.434">
             <joint name="ankle_dorsiflexion_r" class="ankle"/>
+            <joint name="subtalar_inversion_r" class="subtalar" axis="1 0 0"/>
             <inertial pos="0.062 0 -0.041" mass="1.0" diaginertia="0.0010 0.0040 0.0044"/>
             <geom name="foot_r" type="box" pos="0.078 0 -0.045" size="0.129 0.048 0.022"/>
             <geom name="heel_r" class="foot_contact" pos="-0.031 0 -0.047" size="0.021"/>

@@ -1,0 +1,3 @@
+from exosim.cli import main
+
+main()

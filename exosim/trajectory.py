@@ -1,0 +1,147 @@
+"""Whole-body trajectories in named coordinates, and their mapping onto MuJoCo's qpos/qvel/qacc.
+
+Coordinates: pelvis translation `pelvis_x, pelvis_y, pelvis_z` (m, treadmill frame: x forward, y
+left, z up, belt surface at z = 0), pelvis orientation `pelvis_tilt, pelvis_obliquity,
+pelvis_rotation` (rad; R = Rz(rotation) Rx(obliquity) Ry(tilt): tilt + anterior, obliquity + left
+side up, rotation + turning left), then every hinge joint of the humanoid by its MJCF name (rad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from exosim.model import HINGE_JOINTS
+from exosim.subject import Subject
+
+PELVIS_TRANSLATION = ("pelvis_x", "pelvis_y", "pelvis_z")
+PELVIS_ROTATION = ("pelvis_tilt", "pelvis_obliquity", "pelvis_rotation")
+COORDINATES = PELVIS_TRANSLATION + PELVIS_ROTATION + HINGE_JOINTS
+INDEX = {name: i for i, name in enumerate(COORDINATES)}
+
+
+def pelvis_matrix(tilt: np.ndarray, obliquity: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """Pelvis-to-world rotation matrices Rz(rotation) Rx(obliquity) Ry(tilt), shape (..., 3, 3)."""
+    cy, sy = np.cos(tilt), np.sin(tilt)
+    cx, sx = np.cos(obliquity), np.sin(obliquity)
+    cz, sz = np.cos(rotation), np.sin(rotation)
+    return np.stack([
+        np.stack([cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy], -1),
+        np.stack([sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy], -1),
+        np.stack([-cx * sy, sx, cx * cy], -1),
+    ], -2)
+
+
+def _pelvis_axes(obliquity: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World directions of the three Euler axes: z, then x after Rz, then y after Rz Rx."""
+    cz, sz = np.cos(rotation), np.sin(rotation)
+    cx, sx = np.cos(obliquity), np.sin(obliquity)
+    zeros, ones = np.zeros_like(rotation), np.ones_like(rotation)
+    axis_z = np.stack([zeros, zeros, ones], -1)
+    axis_x = np.stack([cz, sz, zeros], -1)
+    axis_y = np.stack([-sz * cx, cz * cx, sx], -1)
+    return axis_z, axis_x, axis_y
+
+
+def pelvis_angular_motion(angles: np.ndarray, rates: np.ndarray, accelerations: np.ndarray,
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame angular velocity (rad/s) and acceleration (rad/s²) of the pelvis.
+
+    Args: (T, 3) arrays of (tilt, obliquity, rotation), their rates and accelerations.
+    Returns: (T, 3) angular velocity and (T, 3) angular acceleration in pelvis axes, as MuJoCo's
+        free joint expects in qvel[3:6] and qacc[3:6].
+    """
+    tilt, obl, rot = angles.T
+    dtilt, dobl, drot = rates.T
+    axis_z, axis_x, axis_y = _pelvis_axes(obl, rot)
+    omega_zx = drot[:, None] * axis_z + dobl[:, None] * axis_x
+    omega = omega_zx + dtilt[:, None] * axis_y
+    # d/dt of each rotating axis is (angular velocity of its frame) × axis.
+    alpha = (accelerations[:, 2:3] * axis_z + accelerations[:, 1:2] * axis_x
+             + dobl[:, None] * np.cross(drot[:, None] * axis_z, axis_x)
+             + accelerations[:, 0:1] * axis_y + dtilt[:, None] * np.cross(omega_zx, axis_y))
+    world_to_body = np.swapaxes(pelvis_matrix(tilt, obl, rot), -1, -2)
+    # d/dt (R^T w) = R^T dw/dt - omega_body × omega_body = R^T dw/dt.
+    return (np.einsum("tij,tj->ti", world_to_body, omega),
+            np.einsum("tij,tj->ti", world_to_body, alpha))
+
+
+def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) rotation matrices -> (T, 4) unit quaternions (w, x, y, z), MuJoCo's order."""
+    out = np.empty((len(matrices), 4))
+    for i, matrix in enumerate(matrices):
+        mujoco.mju_mat2Quat(out[i], matrix.ravel())
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A whole-body motion sampled in time, with analytic derivatives.
+
+    Attributes:
+        time_s: (T,) sample times, s.
+        q, qd, qdd: (T, len(COORDINATES)) coordinates (m, rad) and their first and second time
+            derivatives (m/s, rad/s; m/s², rad/s²).
+        belt_speed_m_s: (T,) belt speed, m/s (the belt moves backward, -x, at this speed).
+        phase: (T, 2) gait phase of the left and right leg in cycles, 0 at each heel strike.
+        stance: (T, 2) True where the left / right foot is on the belt.
+        subject: the person.
+        rate_hz: sampling rate, Hz.
+        info: free-form provenance (protocol, speeds, style), JSON-serialisable.
+    """
+
+    time_s: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    belt_speed_m_s: np.ndarray
+    phase: np.ndarray
+    stance: np.ndarray
+    subject: Subject
+    rate_hz: float
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    def coordinate(self, name: str, derivative: int = 0) -> np.ndarray:
+        """One coordinate's (T,) values (0), velocities (1) or accelerations (2)."""
+        return (self.q, self.qd, self.qdd)[derivative][:, INDEX[name]]
+
+    def heel_strikes(self) -> np.ndarray:
+        """(T, 2) True at the first sample of each stance (left, right)."""
+        starts = self.stance & ~np.roll(self.stance, 1, axis=0)
+        starts[0] = False
+        return starts
+
+    def toe_offs(self) -> np.ndarray:
+        """(T, 2) True at the first sample of each swing (left, right)."""
+        ends = ~self.stance & np.roll(self.stance, 1, axis=0)
+        ends[0] = False
+        return ends
+
+    def mujoco_state(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(qpos, qvel, qacc) of `model` (the humanoid's free joint and hinges) along the motion.
+
+        Degrees of freedom of `model` that are not the person's (e.g. the treadmill belt) are 0.
+        """
+        n = len(self)
+        qpos, qvel, qacc = np.zeros((n, model.nq)), np.zeros((n, model.nv)), np.zeros((n, model.nv))
+        root = model.joint("root")
+        p, v = root.qposadr[0], root.dofadr[0]
+        rotation = [INDEX[name] for name in PELVIS_ROTATION]
+        translation = [INDEX[name] for name in PELVIS_TRANSLATION]
+        qpos[:, p:p + 3] = self.q[:, translation]
+        qpos[:, p + 3:p + 7] = matrix_to_quaternion(pelvis_matrix(*self.q[:, rotation].T))
+        omega, alpha = pelvis_angular_motion(self.q[:, rotation], self.qd[:, rotation],
+                                             self.qdd[:, rotation])
+        qvel[:, v:v + 3], qvel[:, v + 3:v + 6] = self.qd[:, translation], omega
+        qacc[:, v:v + 3], qacc[:, v + 3:v + 6] = self.qdd[:, translation], alpha
+        for name in HINGE_JOINTS:
+            joint = model.joint(name)
+            qpos[:, joint.qposadr[0]] = self.q[:, INDEX[name]]
+            qvel[:, joint.dofadr[0]] = self.qd[:, INDEX[name]]
+            qacc[:, joint.dofadr[0]] = self.qdd[:, INDEX[name]]
+        return qpos, qvel, qacc
