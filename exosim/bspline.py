@@ -35,7 +35,7 @@ def evaluate(coefficients: np.ndarray, phase: np.ndarray, derivative: int = 0) -
     else:
         raise ValueError(f"derivative = {derivative!r}; allowed: 0, 1, 2")
     scale = float(n) ** derivative
-    out = np.zeros((len(u),) + coefficients.shape[1:])
+    out = np.zeros((len(u), *coefficients.shape[1:]))
     extra = (slice(None),) + (None,) * (coefficients.ndim - 1)
     for offset, w in zip((-1, 0, 1, 2), weights, strict=True):
         out += (scale * w)[extra] * coefficients[(i + offset) % n]

@@ -26,7 +26,7 @@ def basis(phase: np.ndarray, k: int, derivative: int = 0) -> np.ndarray:
     order = np.arange(1, k + 1)
     arg = 2 * np.pi * phase[..., None] * order
     omega = 2 * np.pi * order
-    out = np.empty(phase.shape + (2 * k + 1,))
+    out = np.empty((*phase.shape, 2 * k + 1))
     out[..., 0] = 1.0 if derivative == 0 else 0.0
     # d^n/dphase^n cos = omega^n cos(arg + n pi/2); sin likewise.
     shift = derivative * np.pi / 2
@@ -42,7 +42,7 @@ def evaluate(coefficients: np.ndarray, phase: np.ndarray, derivative: int = 0) -
 
 def resize(coefficients: np.ndarray, k: int) -> np.ndarray:
     """The same series with K harmonics (zero-padded or truncated)."""
-    out = np.zeros((2 * k + 1,) + coefficients.shape[1:])
+    out = np.zeros((2 * k + 1, *coefficients.shape[1:]))
     n = min(coefficients.shape[0], out.shape[0])
     out[:n] = coefficients[:n]
     return out
@@ -80,4 +80,4 @@ def fit(phase: np.ndarray, values: np.ndarray, k: int, weights: np.ndarray | Non
                               np.linalg.solve(lhs[1:, 1:], rhs)])
     else:
         solution = np.linalg.solve(lhs + 1e-12 * np.eye(len(lhs)), rhs)
-    return solution.reshape((2 * k + 1,) + values.shape[1:])
+    return solution.reshape((2 * k + 1, *values.shape[1:]))
