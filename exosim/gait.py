@@ -5,7 +5,7 @@ One gait cycle per (subject, speed) is synthesised by `synthesize_cycle`:
    at the subject's dimensionless speed v* = v / sqrt(g L), L = the model's hip height, with the
    subject's seeded `GaitStyle`. The right leg is the left half a cycle later.
 2. The hip flexion excursion is scaled (a few per cent) so that the stance foot's backward sweep
-   under the pelvis matches the belt's travel during stance.
+   under the pelvis, from its heel strike to the other foot's, matches the belt's travel.
 3. Each stance foot gets a target motion that satisfies contact: it rolls heel -> forefoot on its
    contact spheres without slipping on the belt (moving backward at the belt speed), its lowest
    sphere touching the belt, its yaw fixed and its pitch that of the reference curves (with the
@@ -26,8 +26,10 @@ import mujoco
 import numpy as np
 
 from exosim import bspline, fourier, reference
-from exosim.model import LEG_JOINTS, SIDES, HumanoidModel
-from exosim.trajectory import COORDINATES, INDEX
+from exosim.model import LEG_JOINTS, SIDES, HumanoidModel, build
+from exosim.protocols import SpeedProfile
+from exosim.subject import Subject
+from exosim.trajectory import COORDINATES, INDEX, Trajectory, matrix_to_quaternion, pelvis_matrix
 
 N_SAMPLES = 200  # phase samples per cycle used for synthesis
 K_PELVIS = 24  # harmonics of the pelvis translation
@@ -37,16 +39,18 @@ FLAT_DEAD_ZONE_RAD = np.deg2rad(2.0)  # foot pitch within this of flat counts as
 # In double support the trailing leg (bent, on its forefoot) adapts; the leading leg, nearly
 # straight at heel strike, cannot: the pelvis follows the leading foot.
 TRAILING_WEIGHT = 0.02
+LOADING_WEIGHT, LOADING_PHASE = 20.0, 0.05  # heel strike: the straight leading leg sets the pelvis
 LANDING_WEIGHT = 0.05  # weight of the landing targets in the pelvis fit
 TRAILING_FROM, TRAILING_TO = 0.44, 0.50  # phase of the fall of a foot's weight in the pelvis fit
 _MAX_IK_STEP_RAD = 0.1
+MIN_KNEE_FLEXION_RAD = np.deg2rad(2.0)
 CONTACT_EDGE_CYCLES = 0.02  # landing before heel strike and lift-off after toe-off, cycles
 CONTACT_EDGE_LIFT_M = 0.012  # foot height at the far end of landing / lift-off, m
 EDGE_WEIGHT = 0.1  # weight of the landing / lift-off targets in the correction fit
 SWING_CLEARANCE_M = 0.015  # least height of the swing foot at mid-swing, m
 SWING_WEIGHT = 0.01  # weight of the interpolated swing correction in the correction fit
 CORRECTION_SMOOTHING = 1e-10
-PELVIS_SMOOTHING = 1e-11
+PELVIS_SMOOTHING = (1e-7, 1e-7, 1e-11)  # curvature penalty of the pelvis x, y, z fits
 _CURVE_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
                  "ankle_dorsiflexion")  # leg joints with normative curves
 _CONTACT_SPHERES = ("heel", "mtp_medial", "mtp_lateral", "toe")
@@ -178,10 +182,16 @@ class _LegKinematics:
         self.leg_dofs = {s: np.array([m.joint(f"{j}_{s}").dofadr[0] for j in LEG_JOINTS])
                          for s in SIDES}
         self.leg_coords = {s: np.array([INDEX[f"{j}_{s}"] for j in LEG_JOINTS]) for s in SIDES}
+        self.thigh = {s: m.body(f"thigh_{s}").id for s in SIDES}
+        thigh, shank = -m.body("shank_l").pos[2], -m.body("foot_l").pos[2]
+        self.reach = np.sqrt(thigh**2 + shank**2 + 2 * thigh * shank * np.cos(MIN_KNEE_FLEXION_RAD))
+        ranges = np.array([m.jnt_range[m.joint(f"{j}_l").id] for j in LEG_JOINTS])
+        self.lower, self.upper = ranges[:, 0], ranges[:, 1]
+        # A straight knee is singular: keep the solution on the flexed side.
+        self.lower[LEG_JOINTS.index("knee_flexion")] = MIN_KNEE_FLEXION_RAD
 
     def set(self, q: np.ndarray) -> None:
         """Poses the model at coordinates `q` (len(COORDINATES),)."""
-        from exosim.trajectory import matrix_to_quaternion, pelvis_matrix
         d = self.data
         d.qpos[:3] = q[:3]
         d.qpos[3:7] = matrix_to_quaternion(pelvis_matrix(*q[3:6])[None])[0]
@@ -213,6 +223,13 @@ class _LegKinematics:
         """
         q = q.copy()
         coords, dofs = self.leg_coords[side], self.leg_dofs[side]
+        # Beyond reach (a landing foot ahead of a nearly straight leg): pull the target in along
+        # the hip-ankle line, so the foot lands a little later instead of the solver diverging.
+        self.set(q)
+        hip = self.data.xpos[self.thigh[side]]
+        offset = target_pos - hip
+        if np.linalg.norm(offset) > self.reach:
+            target_pos = hip + offset * self.reach / np.linalg.norm(offset)
         jacp, jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
         weights = np.array([1, 1, 1, 0.04, 0.04, 0.04])  # m², and rad² × (0.2 m)²
         for _ in range(iterations):
@@ -230,6 +247,7 @@ class _LegKinematics:
             lhs = jac.T @ (weights[:, None] * jac) + 1e-5 * np.eye(len(dofs))
             step = np.linalg.solve(lhs, jac.T @ (weights * error))
             q[coords] += step * min(1.0, _MAX_IK_STEP_RAD / np.abs(step).max())
+            q[coords] = np.clip(q[coords], self.lower, self.upper)
         return q
 
 
@@ -341,11 +359,13 @@ def _fill_swing(values: np.ndarray, known: np.ndarray) -> None:
         s_in, zero, zero, values[end], half * (values[(end + 1) % n] - values[end]))
 
 
-def _pelvis_weight(side_phase: np.ndarray) -> np.ndarray:
+def _pelvis_weight(side_phase: np.ndarray, vertical: bool) -> np.ndarray:
     """Weight of a foot's target in the pelvis fit: 1 from landing to mid-stance, falling
     smoothly to TRAILING_WEIGHT over terminal stance (the foot then adapts by IK)."""
     s = np.clip((side_phase - TRAILING_FROM) / (TRAILING_TO - TRAILING_FROM), 0, 1)
     weight = 1 + (TRAILING_WEIGHT - 1) * s * s * (3 - 2 * s)
+    if vertical:
+        weight = np.where(side_phase < LOADING_PHASE, LOADING_WEIGHT, weight)
     return np.where(side_phase > 0.9, LANDING_WEIGHT, weight)
 
 
@@ -379,16 +399,19 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
         pos, targets = feet_and_targets(reference_coefficients(style, speed_star, gain))
         ratios = []
         for k, s in enumerate(SIDES):
-            first, last = stance_idx[s][0], stance_idx[s][-1]
+            # From heel strike to the other foot's heel strike: the part of stance in which the
+            # pelvis follows this foot.
+            half = np.flatnonzero(side_phase[s][stance_idx[s]] <= 0.5)[-1]
+            first, last = stance_idx[s][0], stance_idx[s][half]
             t = targets[s].origin[targets[s].in_stance]
-            ratios.append((pos[first, k, 0] - pos[last, k, 0]) / (t[0, 0] - t[-1, 0]))
+            ratios.append((pos[first, k, 0] - pos[last, k, 0]) / (t[0, 0] - t[half, 0]))
         gain /= float(np.mean(ratios))
     coefficients = reference_coefficients(style, speed_star, gain)
     pos, targets = feet_and_targets(coefficients)
 
     # Step 4: pelvis translation by least squares over both stance feet, one axis at a time.
     design = fourier.basis(phase, K_PELVIS)
-    penalty = PELVIS_SMOOTHING * (2 * np.pi * fourier.harmonic_orders(K_PELVIS)) ** 4
+    curvature = (2 * np.pi * fourier.harmonic_orders(K_PELVIS)) ** 4
     n_coef = 2 * K_PELVIS + 1
     touchdown = np.zeros((2, 3))
     for axis in range(3):
@@ -396,7 +419,7 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
         for k, s in enumerate(SIDES):
             target = targets[s]
             idx = target.idx
-            w = np.sqrt(_pelvis_weight(side_phase[s][idx]))
+            w = np.sqrt(_pelvis_weight(side_phase[s][idx], vertical=axis == 2))
             row = np.zeros((len(idx), n_coef + 2))
             row[:, :n_coef] = w[:, None] * design[idx]
             if axis < 2:  # the touchdown point is free horizontally, on the belt vertically
@@ -404,7 +427,7 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
             rows.append(row)
             rhs.append(w * (target.origin[:, axis] - pos[idx, k, axis]))
         a, b = np.vstack(rows), np.concatenate(rhs)
-        reg = np.concatenate([penalty, [0.0, 0.0]])
+        reg = np.concatenate([PELVIS_SMOOTHING[axis] * curvature, [0.0, 0.0]])
         if axis < 2:  # the mean horizontal pelvis position is a gauge: pin it at 0
             reg[0] = 1e6
         solution = np.linalg.solve(a.T @ a + np.diag(reg) + 1e-12 * np.eye(len(reg)), a.T @ b)
@@ -425,7 +448,9 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
             correction[i, cols] = solved[cols] - q_pelvis[i, cols]
             weight[i] = 1.0 if target.in_stance[j] else EDGE_WEIGHT
         swing = weight == 0
-        _fill_swing(correction[:, cols], ~swing)
+        leg = correction[:, cols]  # a copy (fancy indexing): fill it, then write it back
+        _fill_swing(leg, ~swing)
+        correction[:, cols] = leg
         # Swing: lift the foot, keeping its pose otherwise, where it would pass closer to the belt
         # than a smooth clearance profile (mean curves under-estimate toe clearance).
         gap = np.flatnonzero(swing)
@@ -445,3 +470,107 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
     return GaitCycle(speed_m_s=speed_m_s, stride_frequency_hz=frequency,
                      stance_fraction=stance, knots=q_pelvis + correction, hip_gain=gain,
                      max_correction_rad=float(np.abs(correction).max()))
+
+
+def standing_knots(built: HumanoidModel) -> np.ndarray:
+    """(N_SAMPLES, len(COORDINATES)) the upright standing pose (all angles 0, feet on the belt)."""
+    knots = np.zeros((N_SAMPLES, len(COORDINATES)))
+    knots[:, INDEX["pelvis_z"]] = built.dims.hip_height_m
+    return knots
+
+
+def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 100.0,
+                   style: GaitStyle | None = None) -> Trajectory:
+    """The subject's reference kinematics along a speed protocol, sampled at `rate_hz`.
+
+    Each hold speed has its own synthesised cycle; during a ramp between two holds the motion is
+    the blend (1 - s) cycle_a + s cycle_b with s = (v - v_a) / (v_b - v_a) (C2 in time, like the
+    speed), and the stride frequency blends alike. Speed 0 is upright standing. Contact is exact
+    only in steady walking; ramps are kinematic blends.
+
+    Args:
+        subject: the person; `style` defaults to `GaitStyle.sample(subject.seed)`.
+        protocol: belt speed schedule (`exosim.protocols`).
+        rate_hz: sampling rate, Hz, in [50, 2000].
+    """
+    if not 50 <= rate_hz <= 2000:
+        raise ValueError(f"rate_hz = {rate_hz!r} is outside the allowed range [50, 2000] Hz")
+    style = GaitStyle.sample(subject.seed) if style is None else style
+    built = build(subject, exo=None, scene="none")
+    speeds = np.asarray(protocol.speeds_m_s, float)
+    walking = {float(v): synthesize_cycle(built, float(v), style) for v in set(speeds) if v > 0}
+    standing = standing_knots(built)
+    splines = {v: bspline.interpolate(c.knots) for v, c in walking.items()}
+
+    time = np.arange(round(protocol.duration_s * rate_hz)) / rate_hz
+    segment = np.searchsorted(protocol.knots_s, time, side="right") - 1
+    speed, accel, jerk = protocol.speed(time), protocol.acceleration(time), protocol.jerk(time)
+    distance = protocol.distance(time)
+
+    def frequency(v: float) -> float:
+        return walking[v].stride_frequency_hz if v > 0 else 0.0
+
+    # Blend weight s of the current segment's cycle against the previous one, and the phase.
+    s, ds, dds = np.ones_like(time), np.zeros_like(time), np.zeros_like(time)
+    prev = np.where(segment > 0, speeds[np.maximum(segment - 1, 0)], speeds[0])
+    cur = speeds[segment]
+    ramp = prev != cur
+    dv = np.where(ramp, cur - prev, 1.0)
+    s = np.where(ramp, (speed - prev) / dv, 1.0)
+    ds = np.where(ramp, accel / dv, 0.0)
+    dds = np.where(ramp, jerk / dv, 0.0)
+    f_prev = np.array([frequency(v) for v in prev])
+    f_cur = np.array([frequency(v) for v in cur])
+    knot_time = protocol.knots_s[segment]
+    knot_distance = protocol.distance(knot_time)
+    blend_integral = np.where(
+        ramp, (distance - knot_distance - prev * (time - knot_time)) / dv, time - knot_time)
+    within = f_prev * (time - knot_time) + (f_cur - f_prev) * blend_integral
+    segment_phase = np.zeros(len(protocol.knots_s))
+    for k in range(1, len(protocol.knots_s)):  # phase accumulated at each segment start
+        t0, t1 = protocol.knots_s[k - 1], protocol.knots_s[k]
+        fa = frequency(speeds[k - 2]) if k >= 2 else frequency(speeds[0])
+        fb = frequency(speeds[k - 1])
+        if k >= 2 and speeds[k - 2] != speeds[k - 1]:
+            integral = (protocol.distance(t1) - protocol.distance(t0)
+                        - speeds[k - 2] * (t1 - t0)) / (speeds[k - 1] - speeds[k - 2])
+        else:
+            integral = t1 - t0
+        segment_phase[k] = segment_phase[k - 1] + fa * (t1 - t0) + (fb - fa) * integral
+    phase = segment_phase[segment] + within
+    dphase = f_prev + (f_cur - f_prev) * s
+    ddphase = (f_cur - f_prev) * ds
+
+    n = len(COORDINATES)
+    q, qd, qdd = np.zeros((len(time), n)), np.zeros((len(time), n)), np.zeros((len(time), n))
+    stance = np.zeros((len(time), 2), bool)
+    for speed_value, weight, dweight, ddweight in (
+            (prev, 1 - s, -ds, -dds), (cur, s, ds, dds)):
+        for v in np.unique(speed_value):
+            rows = (speed_value == v) & (weight != 0)
+            if not rows.any():
+                continue
+            w, dw, ddw = weight[rows, None], dweight[rows, None], ddweight[rows, None]
+            if v == 0:
+                q[rows] += w * standing[0]
+                qd[rows] += dw * standing[0]
+                qdd[rows] += ddw * standing[0]
+                stance[rows] |= (w >= 0.5)
+                continue
+            p, dp, ddp = phase[rows], dphase[rows, None], ddphase[rows, None]
+            value = bspline.evaluate(splines[v], p)
+            d1 = bspline.evaluate(splines[v], p, 1)
+            d2 = bspline.evaluate(splines[v], p, 2)
+            q[rows] += w * value
+            qd[rows] += dw * value + w * d1 * dp
+            qdd[rows] += ddw * value + 2 * dw * d1 * dp + w * (d2 * dp**2 + d1 * ddp)
+            side_phase = np.stack([p, p + 0.5], axis=1) % 1.0
+            in_stance = side_phase < walking[v].stance_fraction
+            stance[rows] |= in_stance & (w >= 0.5)
+    phases = np.stack([phase, phase + 0.5], axis=1) % 1.0
+    info = {"protocol": protocol.name, "hold_speeds_m_s": sorted(walking),
+            "stride_frequency_hz": {str(v): c.stride_frequency_hz for v, c in walking.items()},
+            "hip_gain": {str(v): c.hip_gain for v, c in walking.items()},
+            "style_seed": subject.seed}
+    return Trajectory(time_s=time, q=q, qd=qd, qdd=qdd, belt_speed_m_s=speed, phase=phases,
+                      stance=stance, subject=subject, rate_hz=rate_hz, info=info)
