@@ -1,0 +1,99 @@
+"""Base classes of the assistive controllers.
+
+`GuardedController`: any torque hook behind the walking gate and the safety layer,
+    step(sample) = SafetyLayer(torque(sample) if walking else 0).
+`AssistController`: the study's three levels, the high level as the hook `estimate`,
+    torque(sample) = MidLevel(estimate(sample) × body mass).
+
+A new moment estimator (GMF, oracle) subclasses `AssistController` and implements `estimate`
+only; if it keeps state of its own it extends `reset` (calling `super().reset(subject, dt)`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from controllers.midlevel import AssistanceParams, MidLevel
+from controllers.safety import SafetyLayer, WalkingDetector
+from exosim.control import EncoderSample
+from exosim.exo import ExoSpec
+from exosim.subject import Subject
+
+MOMENT_LIMIT_NM_PER_KG = 5.0
+"""Estimates are clipped to ±this, Nm/kg, before the mid level: above any walking (1–1.5) or
+running (about 3) hip moment, and it keeps the filter state finite whatever the estimate."""
+
+
+class GuardedController(ABC):
+    """A torque hook behind the walking gate and the safety layer (Controller protocol).
+
+    Args:
+        exo: the device (default `ExoSpec()`); its peak torque and torque rate limit set the
+            safety layer.
+
+    Attributes (after `reset`):
+        subject: the wearer.
+        dt_s: control period, s.
+    """
+
+    def __init__(self, exo: ExoSpec | None = None) -> None:
+        self.exo = exo or ExoSpec()
+
+    def reset(self, subject: Subject, dt: float) -> None:
+        """Start of a run: the wearer and the control period `dt`, s. Call before `step`."""
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt!r} s must be a finite number > 0")
+        self.subject = subject
+        self.dt_s = dt
+        self._safety = SafetyLayer(self.exo.peak_torque_nm, self.exo.torque_rate_limit_nm_per_s,
+                                   dt)
+        self._walking = WalkingDetector(dt)
+
+    def step(self, sample: EncoderSample) -> np.ndarray:
+        """Torque command (left, right), Nm, shape (2,)."""
+        torque = self.torque(sample)
+        if not self._walking.step(sample.hip_angle_rad):
+            torque = np.zeros(2)
+        return self._safety.step(torque, sample)
+
+    @abstractmethod
+    def torque(self, sample: EncoderSample) -> np.ndarray:
+        """Wanted torque (left, right), Nm, before gate and safety; runs every tick."""
+
+
+class AssistController(GuardedController):
+    """tau = SafetyLayer(lowpass(k · M_hat(t − delta) · mass)), gated off while standing.
+
+    Args:
+        params: mid-level parameters (default `AssistanceParams()`).
+        exo: the device (default `ExoSpec()`).
+        **overrides: fields of `AssistanceParams` by name (`gain_k`, `delay_s`, `cutoff_hz`),
+            applied on top of `params`: flat keywords, so that
+            `make_controller("oracle", gain_k=0.2, delay_s=0.0)` works from a command line.
+
+    A non-finite estimate counts as no estimate (0 Nm/kg); finite ones are clipped to
+    ±`MOMENT_LIMIT_NM_PER_KG`.
+    """
+
+    def __init__(self, params: AssistanceParams | None = None, exo: ExoSpec | None = None,
+                 **overrides: float) -> None:
+        super().__init__(exo)
+        self.params = dataclasses.replace(params or AssistanceParams(), **overrides)
+
+    def reset(self, subject: Subject, dt: float) -> None:
+        super().reset(subject, dt)
+        self._mid_level = MidLevel(self.params, dt)
+
+    def torque(self, sample: EncoderSample) -> np.ndarray:
+        moment = np.asarray(self.estimate(sample), dtype=float)
+        moment = np.clip(np.where(np.isfinite(moment), moment, 0.0),
+                         -MOMENT_LIMIT_NM_PER_KG, MOMENT_LIMIT_NM_PER_KG)
+        return self._mid_level.step(moment * self.subject.mass_kg)
+
+    @abstractmethod
+    def estimate(self, sample: EncoderSample) -> np.ndarray:
+        """High level: hip flexion moment (left, right), Nm/kg, shape (2,)."""

@@ -1,0 +1,171 @@
+"""What stands between every assistive controller and the motors: a safety layer and a gate that
+keeps assistance off while the wearer stands.
+
+Safety layer, per tick: a non-finite command entry is replaced by the last output of that joint;
+the command is clipped to ±peak torque and its change limited to rate_limit · dt. A watchdog holds
+the output while the input is invalid and ramps it to zero (linearly over `ramp_down_s`, never
+faster than the rate limit) once it has been invalid for longer than `stale_after_s`. Invalid
+input: an encoder sample whose time has not advanced past the previous sample's (a repeated,
+frozen or out-of-order reading), a non-finite or out-of-range hip angle (dropped reading, sensor
+fault), or a non-finite command. The first valid tick ends the fault; the output then returns to
+the command within the rate limit. The output is always finite, within ±peak and within the rate
+limit of the previous output.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from exosim.control import EncoderSample
+
+ANGLE_RANGE_RAD = (-0.8, 1.8)
+"""Plausible hip flexion angles, rad (-46° to 103°): walking spans about -20° to 35°."""
+STALE_AFTER_S = 0.05
+"""Grace before the watchdog acts, s: 5 ticks at 100 Hz, rides through a lone dropped reading."""
+RAMP_DOWN_S = 0.25
+"""Time to ramp the output to zero on a fault, s."""
+WALKING_ON_RAD = math.radians(15.0)
+"""Range of (left − right) hip angle over the window above which standing turns to walking, rad.
+Standing sway stays below 2–3° per hip, so the difference moves less than about 5° (7–9° with 1°
+encoder noise); walking moves each hip through 30–45° in antiphase, a difference range of 60–90°
+(about 50° at 0.5 m/s)."""
+WALKING_OFF_RAD = math.radians(10.0)
+"""Range below which walking turns to standing, rad (hysteresis against chatter)."""
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} = {value!r} must be a finite number > 0")
+
+
+def _clip(x: float, limit: float) -> float:
+    """x clipped to [-limit, limit]."""
+    return min(max(x, -limit), limit)
+
+
+def angles_valid(angle_rad: np.ndarray, angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD
+                 ) -> bool:
+    """True if both hip angles (left, right), rad, are finite and inside `angle_range_rad`."""
+    low, high = angle_range_rad
+    left, right = angle_rad
+    return bool(low <= left <= high and low <= right <= high)  # False for NaN
+
+
+class SafetyLayer:
+    """Torque limits and encoder watchdog for both hips (see the module docstring).
+
+    Args:
+        peak_torque_nm: torque limit, ±Nm.
+        rate_limit_nm_per_s: largest change of the output, Nm/s.
+        dt_s: control period, s.
+        angle_range_rad: valid hip angles (low, high), rad.
+        stale_after_s: how long the input may stay invalid before the ramp to zero starts, s.
+        ramp_down_s: duration of the ramp from the output at the fault to zero, s (longer if the
+            rate limit does not allow it).
+    """
+
+    def __init__(self, peak_torque_nm: float, rate_limit_nm_per_s: float, dt_s: float,
+                 angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD,
+                 stale_after_s: float = STALE_AFTER_S, ramp_down_s: float = RAMP_DOWN_S) -> None:
+        for name, value in (("peak_torque_nm", peak_torque_nm),
+                            ("rate_limit_nm_per_s", rate_limit_nm_per_s), ("dt_s", dt_s),
+                            ("ramp_down_s", ramp_down_s)):
+            _check_positive(name, value)
+        if not (math.isfinite(stale_after_s) and stale_after_s >= 0):
+            raise ValueError(f"stale_after_s = {stale_after_s!r} s must be a finite number >= 0")
+        if not angle_range_rad[0] < angle_range_rad[1]:
+            raise ValueError(f"angle_range_rad = {angle_range_rad!r} must be (low, high), "
+                             "low < high")
+        self.peak_torque_nm = peak_torque_nm
+        self.angle_range_rad = angle_range_rad
+        self.max_step_nm = rate_limit_nm_per_s * dt_s
+        self._ramp_fraction = dt_s / ramp_down_s
+        self._grace_ticks = round(stale_after_s / dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Output zero, no history."""
+        self._out = [0.0, 0.0]
+        self._last_time_s = -math.inf
+        self._bad_ticks = 0
+        self._ramp_step_nm: list[float] | None = None
+
+    @property
+    def tripped(self) -> bool:
+        """True while the watchdog ramps (or holds) the output at zero."""
+        return self._ramp_step_nm is not None
+
+    def step(self, command_nm: np.ndarray, sample: EncoderSample) -> np.ndarray:
+        """Safe torque (left, right), Nm, for this tick's command (2,), Nm, and encoder sample."""
+        command = np.asarray(command_nm, dtype=float).tolist()
+        time_s = float(sample.time_s)
+        fresh = time_s > self._last_time_s  # False for NaN
+        if math.isfinite(time_s):
+            self._last_time_s = time_s
+        input_ok = fresh and angles_valid(sample.hip_angle_rad, self.angle_range_rad)
+        if input_ok and all(math.isfinite(c) for c in command):
+            self._bad_ticks = 0
+            self._ramp_step_nm = None
+        else:
+            self._bad_ticks += 1
+        out = self._out
+        if self._bad_ticks > self._grace_ticks:
+            if self._ramp_step_nm is None:
+                self._ramp_step_nm = [min(abs(u) * self._ramp_fraction, self.max_step_nm)
+                                      for u in out]
+            for j, step in enumerate(self._ramp_step_nm):
+                out[j] -= _clip(out[j], step)
+        elif input_ok:
+            for j, c in enumerate(command):
+                if math.isfinite(c):  # a non-finite entry keeps the last output
+                    change = _clip(_clip(c, self.peak_torque_nm) - out[j], self.max_step_nm)
+                    out[j] = _clip(out[j] + change, self.peak_torque_nm)
+        return np.array(out)
+
+
+class WalkingDetector:
+    """Walking or standing, from the range of (left − right) hip angle over the last `window_s`.
+
+    The difference cancels what both hips do together (pelvic tilt, posture) and doubles the
+    antiphase swing of walking. Samples with invalid angles are ignored.
+
+    Args:
+        dt_s: control period, s.
+        window_s: length of the window, s (one stride, about 1 s, catches a whole swing).
+        on_rad: range above which standing turns to walking, rad.
+        off_rad: range below which walking turns to standing, rad, <= on_rad.
+        angle_range_rad: valid hip angles (low, high), rad.
+    """
+
+    def __init__(self, dt_s: float, window_s: float = 1.0, on_rad: float = WALKING_ON_RAD,
+                 off_rad: float = WALKING_OFF_RAD,
+                 angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD) -> None:
+        _check_positive("dt_s", dt_s)
+        _check_positive("window_s", window_s)
+        if not 0 < off_rad <= on_rad:
+            raise ValueError(f"off_rad = {off_rad!r} rad and on_rad = {on_rad!r} rad must satisfy "
+                             "0 < off_rad <= on_rad")
+        self.on_rad = on_rad
+        self.off_rad = off_rad
+        self.angle_range_rad = angle_range_rad
+        self._window = np.zeros(max(1, round(window_s / dt_s)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Standing, empty window."""
+        self.walking = False
+        self._next = -1  # the window is filled with the first valid sample
+
+    def step(self, angle_rad: np.ndarray) -> bool:
+        """True while walking, after this tick's hip angles (left, right), rad."""
+        if angles_valid(angle_rad, self.angle_range_rad):
+            difference = angle_rad[0] - angle_rad[1]
+            if self._next < 0:
+                self._window[:] = difference
+            self._next = (self._next + 1) % len(self._window)
+            self._window[self._next] = difference
+            spread = self._window.max() - self._window.min()
+            self.walking = bool(spread > (self.off_rad if self.walking else self.on_rad))
+        return self.walking
