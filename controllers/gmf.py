@@ -1,0 +1,63 @@
+"""The study's controller with the GMF high level: M_hat = D(E(X), q) from encoder angles.
+
+Per tick: encoder angles -> `exosim.sensors.Differentiator` (the same causal low-pass and backward
+differences as the training data) -> (angle, velocity, acceleration) of both hips -> the numpy
+GRU estimator (left input and mirrored right input as a batch of two) -> decoder with the
+wearer's q = [mass, height] -> hip moment (left, right), Nm/kg -> `AssistController`'s mid level.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from controllers.base import AssistController
+from controllers.gru_numpy import Decoder, GRUEstimator
+from controllers.midlevel import AssistanceParams
+from controllers.weights import check_body_parameters, check_rate, load_weights
+from exosim.control import EncoderSample
+from exosim.exo import ExoSpec
+from exosim.sensors import Differentiator
+from exosim.subject import Subject
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "weights" / "gmf_gru.safetensors"
+
+
+class GMFController(AssistController):
+    """`AssistController` whose estimate is the GMF model of a GRU weights file.
+
+    Args:
+        weights: the weights file (`controllers.weights`); b1, gmf and gmf_invertible GRU models.
+        mode: "exact" (default; equals the windowed model that was validated, O(window) per
+            tick) or "streaming" (one carried hidden state, O(1)); see `controllers.gru_numpy`.
+        params, exo, **overrides: as `AssistController` (`gain_k`, `delay_s`, `cutoff_hz`).
+
+    `reset` refuses a control rate other than the training rate and body parameters far outside
+    the trained range (ValueError), and warns when they are slightly outside. Until both hips have
+    given a finite reading the estimate is NaN (no assistance).
+    """
+
+    def __init__(self, weights: str | Path = DEFAULT_WEIGHTS, mode: str = "exact",
+                 params: AssistanceParams | None = None, exo: ExoSpec | None = None,
+                 **overrides: float) -> None:
+        super().__init__(params, exo, **overrides)
+        self.weights = load_weights(weights)
+        self._estimator = GRUEstimator(self.weights, mode)
+        self._decoder = Decoder(self.weights)
+
+    def reset(self, subject: Subject, dt: float) -> None:
+        super().reset(subject, dt)
+        check_rate(self.weights, 1.0 / dt)
+        check_body_parameters(self.weights, subject.mass_kg, subject.height_m)
+        self._q = np.array(subject.body_parameters)  # (2,) [mass kg, height m]
+        self._differentiator = Differentiator(1.0 / dt)
+        self._estimator.reset()
+
+    def estimate(self, sample: EncoderSample) -> np.ndarray:
+        """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
+        velocity, acceleration = self._differentiator.step(sample.hip_angle_rad)
+        kinematics = np.concatenate([self._differentiator.angle, velocity, acceleration])  # (6,)
+        if not np.all(np.isfinite(kinematics)):
+            return np.full(2, np.nan)
+        return self._decoder.decode(self._estimator.tick(kinematics), self._q)
