@@ -27,12 +27,11 @@ LEG_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
               "ankle_dorsiflexion", "subtalar_inversion")
 HINGE_JOINTS = LUMBAR_JOINTS + tuple(f"{j}_{s}" for s in SIDES for j in LEG_JOINTS)
 SEGMENTS = ("pelvis", "torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
-FOOT_CONTACTS = ("heel", "mtp_medial", "mtp_lateral", "toe")
+FOOT_CONTACTS = ("heel", "mtp_medial", "mtp_lateral")
 
 # Contact-sphere radii and forefoot positions, fractions of height / of foot length and width.
 _HEEL_RADIUS = 0.012
 _MTP_RADIUS = 0.008
-_TOE_RADIUS = 0.006
 _MTP_ALONG_FOOT = 0.73
 _MTP_HALF_SPREAD = 0.35
 # Visual girths, fractions of height at BMI 22.5, scaled by sqrt(BMI / 22.5).
@@ -149,9 +148,6 @@ def _scale_humanoid(spec: mujoco.MjSpec, dims: BodyDimensions, subject: Subject)
             "mtp_lateral": (_MTP_RADIUS * height,
                             foot_back + _MTP_ALONG_FOOT * dims.foot_length_m,
                             -medial * _MTP_HALF_SPREAD * dims.foot_width_m),
-            "toe": (_TOE_RADIUS * height,
-                    foot_back + dims.foot_length_m - _TOE_RADIUS * height,
-                    medial * 0.1 * dims.foot_width_m),
         }
         for contact, (r, x, y) in spheres.items():
             geom = spec.geom(f"{contact}_{side}")

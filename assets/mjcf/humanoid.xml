@@ -43,7 +43,9 @@
         <joint range="-0.35 0.35"/>                <!-- ±20° inversion / eversion -->
       </default>
       <default class="foot_contact">
-        <!-- Only the feet touch the belt: contype 1 meets the belt's conaffinity 1. -->
+        <!-- Only the feet touch the belt: contype 1 meets the belt's conaffinity 1. The foot is
+             rigid (no toe joint), so it rolls off on the metatarsal heads, as a real foot does
+             with its toes bent; the toes themselves carry no contact sphere. -->
         <geom type="sphere" contype="1" conaffinity="0" condim="3" friction="1.0 0.005 0.0001"
               solref="0.01 1" group="3" rgba="0.2 0.2 0.2 1"/>
       </default>
@@ -91,7 +93,6 @@
             <geom name="heel_l" class="foot_contact" pos="-0.031 0 -0.047" size="0.021"/>
             <geom name="mtp_medial_l" class="foot_contact" pos="0.137 -0.038 -0.054" size="0.014"/>
             <geom name="mtp_lateral_l" class="foot_contact" pos="0.137 0.038 -0.054" size="0.014"/>
-            <geom name="toe_l" class="foot_contact" pos="0.196 -0.010 -0.058" size="0.010"/>
             <site name="ankle_l"/>
             <site name="sole_heel_l" pos="-0.052 0 -0.068"/>
             <site name="sole_toe_l" pos="0.206 0 -0.068"/>
@@ -120,7 +121,6 @@
             <geom name="heel_r" class="foot_contact" pos="-0.031 0 -0.047" size="0.021"/>
             <geom name="mtp_medial_r" class="foot_contact" pos="0.137 0.038 -0.054" size="0.014"/>
             <geom name="mtp_lateral_r" class="foot_contact" pos="0.137 -0.038 -0.054" size="0.014"/>
-            <geom name="toe_r" class="foot_contact" pos="0.196 0.010 -0.058" size="0.010"/>
             <site name="ankle_r"/>
             <site name="sole_heel_r" pos="-0.052 0 -0.068"/>
             <site name="sole_toe_r" pos="0.206 0 -0.068"/>

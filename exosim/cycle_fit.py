@@ -1,0 +1,505 @@
+"""Fits one steady gait cycle that the feet, the belt and the body's balance can all agree on.
+
+Normative joint curves are group means: put on a rigid model they let the feet slide on the belt
+and sink into it, and the whole-body motion they imply needs ground forces no foot could supply.
+`fit_cycle` finds periodic coordinates (cubic B-splines over the gait phase) for the pelvis
+translation and both legs that minimise, by Gauss-Newton (Levenberg-Marquardt) least squares,
+
+- the deviation of the leg joints from the normative curves (`JOINT_SD_RAD`);
+- the stance feet's deviation from poses that roll heel -> forefoot on the belt without slipping
+  (`CONTACT_SD_M`, `CONTACT_SD_RAD`), extended by a landing before heel strike and a lift-off
+  after toe-off in which the foot is near the belt and moving with it;
+- the distance of the zero-moment point (the CoP the whole-body motion needs:
+  p = c - (c_z c'' - L'/m) / (g + c_z''), c the CoM, L the angular momentum about it) from the
+  CoP prior under the stance foot (heel to toe through stance), which over double support moves
+  smoothly from the trailing to the leading foot as `exosim.dynamics` shares the load — so that
+  real feet could supply the ground force (`ZMP_SD_M`);
+- the whole-body CoM acceleration (`COM_ACCEL_SD_M_S2`: ground forces stay near body weight),
+  the pelvis acceleration, and the joints' acceleration beyond the normative curves'
+  (`ACCEL_SD_M_S2`, `ACCEL_SD_RAD_S2`): corrections are slow;
+- one-sided penalties: swing-foot clearance at mid-swing (`SWING_CLEARANCE_M`), knee flexion
+  above `MIN_KNEE_FLEXION_RAD` (a straight knee is singular).
+Pelvis rotations and lumbar angles stay the normative curves.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+from exosim import bspline
+from exosim.dynamics import G
+from exosim.model import FOOT_CONTACTS, LEG_JOINTS, SIDES, HumanoidModel
+from exosim.trajectory import INDEX, matrix_to_quaternion, pelvis_angular_motion, pelvis_matrix
+
+N_KNOTS = 80  # B-spline knots per cycle
+N_SAMPLES = 160  # phase samples at which the residuals are evaluated
+ITERATIONS = 12
+JOINT_SD_RAD = np.deg2rad(7.5)
+CONTACT_SD_M = 0.0014
+CONTACT_SD_RAD = np.deg2rad(0.5)
+EDGE_SD_FACTOR = 1.4  # landing and lift-off targets are softer
+ZMP_SD_M = 0.017
+COM_ACCEL_SD_M_S2 = 1.0  # whole-body CoM acceleration, m/s²
+ACCEL_SD_M_S2 = 2.0  # pelvis translational acceleration, m/s²
+ACCEL_SD_RAD_S2 = 35.0  # joint acceleration beyond the reference's, rad/s²
+SWING_CLEARANCE_M = 0.012
+CLEARANCE_SD_M = 0.003
+MIN_KNEE_FLEXION_RAD = np.deg2rad(3.0)
+LIMIT_SD = 0.001
+CONTACT_EDGE_CYCLES = 0.025  # landing before heel strike and lift-off after toe-off, cycles
+LIFT_OFF_CYCLES = 0.01  # lift-off after toe-off, cycles
+CONTACT_EDGE_LIFT_M = 0.008  # foot height at the far end of landing / lift-off, m
+FLAT_DEAD_ZONE_RAD = np.deg2rad(2.0)  # foot pitch within this of flat counts as flat
+COP_PRIOR = (0.1, 0.95)  # CoP prior along the sole over stance, heel = 0, toe = 1
+_CONTACT_SPHERES = FOOT_CONTACTS
+_VARIABLES = ("pelvis_x", "pelvis_y", "pelvis_z",
+              *(f"{j}_{s}" for s in SIDES for j in LEG_JOINTS))
+
+
+class _Body:
+    """The humanoid posed sample by sample: feet, contact spheres, CoM and their Jacobians."""
+
+    def __init__(self, built: HumanoidModel):
+        m = self.model = built.model
+        self.data = mujoco.MjData(m)
+        self.foot = [m.body(f"foot_{s}").id for s in SIDES]
+        self.pelvis = m.body("pelvis").id
+        self.spheres = [[m.geom(f"{c}_{s}").id for c in _CONTACT_SPHERES] for s in SIDES]
+        self.local_spheres = np.array([[m.geom_pos[g] for g in side] for side in self.spheres])
+        self.radii = np.array([m.geom_size[g][0] for g in self.spheres[0]])
+        self.sole = [[m.site(f"sole_{e}_{s}").pos.copy() for e in ("heel", "toe")] for s in SIDES]
+        root = m.joint("root").dofadr[0]
+        self.dofs = np.array([root, root + 1, root + 2] + [m.joint(n).dofadr[0]
+                                                           for n in _VARIABLES[3:]])
+        self.jacp, self.jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        self.mass = float(m.body_subtreemass[self.pelvis])
+
+    def set(self, q: np.ndarray) -> None:
+        d = self.data
+        d.qpos[:3] = q[:3]
+        d.qpos[3:7] = matrix_to_quaternion(pelvis_matrix(*q[3:6])[None])[0]
+        d.qpos[7:] = q[6:]
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+
+    def foot_jacobians(self, side: int) -> tuple[np.ndarray, np.ndarray]:
+        mujoco.mj_jacBody(self.model, self.data, self.jacp, self.jacr, self.foot[side])
+        return self.jacp[:, self.dofs].copy(), self.jacr[:, self.dofs].copy()
+
+    def angular_momentum(self, qd: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """Whole-body angular momentum about the CoM (world frame, kg·m²/s) in the current pose
+        for coordinate rates `qd` and pelvis body-frame angular velocity `omega`."""
+        d = self.data
+        d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[:3], omega, qd[6:]
+        mujoco.mj_comVel(self.model, d)
+        mujoco.mj_subtreeVel(self.model, d)
+        return d.subtree_angmom[self.pelvis].copy()
+
+    def com_jacobian(self) -> np.ndarray:
+        mujoco.mj_jacSubtreeCom(self.model, self.data, self.jacp, self.pelvis)
+        return self.jacp[:, self.dofs].copy()
+
+    def lowest_sphere(self, side: int) -> tuple[float, np.ndarray]:
+        """Height of the lowest contact sphere's bottom above the belt, and d(height)/dq."""
+        heights = self.data.geom_xpos[self.spheres[side], 2] - self.radii
+        k = int(np.argmin(heights))
+        mujoco.mj_jac(self.model, self.data, self.jacp, None,
+                      self.data.geom_xpos[self.spheres[side][k]], self.foot[side])
+        return float(heights[k]), self.jacp[2, self.dofs].copy()
+
+
+@dataclass(frozen=True, eq=False)
+class FootTargets:
+    """Target poses of one foot over its stance, extended by landing and lift-off.
+
+    Attributes:
+        idx: sample indices in time order, wrapping around the cycle.
+        in_stance: (n,) True on the belt.
+        origin: (n, 3) foot origins; x and y relative to the touchdown point, z absolute.
+        rot: (n, 3, 3) foot orientations.
+        cop: (n, 2) CoP prior on the belt, relative to the touchdown point.
+    """
+
+    idx: np.ndarray
+    in_stance: np.ndarray
+    origin: np.ndarray
+    rot: np.ndarray
+    cop: np.ndarray
+
+
+def _yaw_pitch(mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw (about z) and pitch (about y, + toes down) of foot frames (..., 3, 3), rad."""
+    forward = mat[..., :, 0]
+    return np.arctan2(forward[..., 1], forward[..., 0]), np.arcsin(-forward[..., 2])
+
+
+def _rz_ry(yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    cz, sz, cy, sy = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    zeros = np.zeros_like(yaw)
+    return np.stack([np.stack([cz * cy, -sz, cz * sy], -1),
+                     np.stack([sz * cy, cz, sz * sy], -1),
+                     np.stack([-sy, zeros, cy], -1)], -2)
+
+
+def foot_targets(body: _Body, side: int, pos: np.ndarray, mat: np.ndarray,
+                 stance_idx: np.ndarray, belt_step_m: float) -> FootTargets:
+    """Foot poses that roll on the belt without slipping during stance.
+
+    The lowest contact sphere touches the belt and rolls on it: its centre moves back at belt
+    speed plus radius × pitch rate. Pitch is the reference foot's, with mid-stance flattened;
+    yaw is the stance mean. Before heel strike the foot descends (quadratically in time) onto the
+    touchdown point with its reference horizontal motion; after toe-off the last pivot keeps
+    rolling with the belt while it rises.
+
+    Args:
+        pos, mat: reference foot origins (N, 3) and orientations (N, 3, 3), pelvis at the origin.
+        stance_idx: sample indices of the stance, heel strike first.
+        belt_step_m: belt travel per sample, m.
+    """
+    n_total = len(pos)
+    n_edge = round(CONTACT_EDGE_CYCLES * n_total)
+    n_stance = len(stance_idx)
+    n_after = round(LIFT_OFF_CYCLES * n_total)
+    idx = np.concatenate([stance_idx[0] - np.arange(n_edge, 0, -1), stance_idx,
+                          stance_idx[-1] + np.arange(1, n_after + 1)]) % n_total
+    yaw, pitch = _yaw_pitch(mat[idx])
+    stance = slice(n_edge, n_edge + n_stance)
+    middle = pitch[stance][int(0.25 * n_stance):int(0.55 * n_stance)]
+    pitch = pitch - np.median(middle)
+    pitch = pitch - FLAT_DEAD_ZONE_RAD * np.tanh(pitch / FLAT_DEAD_ZONE_RAD)
+    rot = _rz_ry(np.full(len(idx), np.mean(yaw[stance])), pitch)
+    spheres, radii = body.local_spheres[side], body.radii
+    origin = np.zeros((len(idx), 3))
+    pivot = 0
+
+    def roll(i: int) -> None:
+        centre = origin[i - 1] + rot[i - 1] @ spheres[pivot]
+        centre[0] += -belt_step_m + radii[pivot] * (pitch[i] - pitch[i - 1])
+        origin[i] = centre - rot[i] @ spheres[pivot]
+
+    for i in range(n_edge, n_edge + n_stance):
+        heights = (rot[i] @ spheres.T)[2] - radii
+        if i > n_edge:
+            roll(i)
+        origin[i, 2] = -heights.min()  # lowest sphere on the belt (z = 0)
+        pivot = int(np.argmin(heights))
+    lift = CONTACT_EDGE_LIFT_M * (np.arange(1, n_edge + 1) / n_edge) ** 2
+    for step, i in enumerate(range(n_edge - 1, -1, -1)):  # landing, backward in time
+        # Far from contact the foot keeps its reference swing motion; near it, the belt's.
+        near = 1 - (step + 1) / n_edge
+        belt = near * near * (3 - 2 * near)
+        swing = pos[idx[i], :2] - pos[idx[n_edge], :2]
+        with_belt = np.array([belt_step_m * (n_edge - i), 0.0])
+        origin[i, :2] = origin[n_edge, :2] + (1 - belt) * swing + belt * with_belt
+        origin[i, 2] = origin[n_edge, 2] + lift[step]
+    last = n_edge + n_stance - 1
+    for i in range(n_edge + n_stance, len(idx)):  # lift-off: first, the last pivot rolling on
+        roll(i)
+    rolled = origin[last + 1:].copy()
+    for step, i in enumerate(range(last + 1, len(idx))):
+        # Near toe-off the foot rolls with the belt; later it takes up its reference swing
+        # motion. It rises throughout.
+        near = 1 - (step + 1) / n_after
+        belt = near * near * (3 - 2 * near)
+        swing = pos[idx[i], :2] - pos[idx[last], :2]
+        origin[i, :2] = belt * rolled[step, :2] + (1 - belt) * (origin[last, :2] + swing)
+        origin[i, 2] = rolled[step, 2] + CONTACT_EDGE_LIFT_M * ((step + 1) / n_after) ** 2
+    in_stance = np.zeros(len(idx), bool)
+    in_stance[stance] = True
+    progress = np.clip((np.arange(len(idx)) - n_edge + 0.5) / n_stance, 0, 1)
+    along = COP_PRIOR[0] + (COP_PRIOR[1] - COP_PRIOR[0]) * progress
+    heel = origin + np.einsum("nij,j->ni", rot, body.sole[side][0])
+    toe = origin + np.einsum("nij,j->ni", rot, body.sole[side][1])
+    cop = (heel + along[:, None] * (toe - heel))[:, :2]
+    return FootTargets(idx, in_stance, origin, rot, cop)
+
+
+def _reference_feet(body: _Body, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pos, mat = np.empty((len(q), 2, 3)), np.empty((len(q), 2, 3, 3))
+    for i, qi in enumerate(q):
+        body.set(qi)
+        pos[i] = body.data.xpos[body.foot]
+        mat[i] = body.data.xmat[body.foot].reshape(2, 3, 3)
+    return pos, mat
+
+
+def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """World rotation vector taking `current` to `target` (3,)."""
+    quat, error = np.zeros(4), np.zeros(3)
+    mujoco.mju_mat2Quat(quat, (target @ current.T).ravel())
+    mujoco.mju_quat2Vel(error, quat, 1.0)
+    return error
+
+
+@dataclass(frozen=True, eq=False)
+class CycleFit:
+    """Result of `fit_cycle`.
+
+    Attributes:
+        spline: (N_KNOTS, len(COORDINATES)) B-spline coefficients of every coordinate.
+        touchdown: (2, 2) horizontal touchdown point of each foot, m.
+        cost: final weighted sum of squares.
+        max_contact_error_m: largest stance-foot position error from its target, m.
+    """
+
+    spline: np.ndarray
+    touchdown: np.ndarray
+    cost: float
+    max_contact_error_m: float
+
+
+class _Residuals:
+    """Sparse residual rows in the unknowns x = (spline coefficients of the variables,
+    touchdown x, y of each foot)."""
+
+    def __init__(self, n_unknowns: int):
+        self.n = n_unknowns
+        self.rows, self.cols, self.vals, self.r = [], [], [], []
+        self.count = 0
+        self.groups = []
+
+    def add(self, residuals: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:
+        """`residuals` (R,), and for each row its non-zero Jacobian entries cols/vals (R, E)."""
+        rows = np.repeat(np.arange(self.count, self.count + len(residuals)), cols.shape[1])
+        self.rows.append(rows)
+        self.cols.append(cols.ravel())
+        self.vals.append(vals.ravel())
+        self.r.append(residuals)
+        self.count += len(residuals)
+        self.groups.append(len(residuals))
+
+    def system(self) -> tuple[scipy.sparse.csr_matrix, np.ndarray]:
+        jac = scipy.sparse.csr_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(self.count, self.n))
+        return jac, np.concatenate(self.r)
+
+
+def _transfer(side_phase: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """(N,) the right foot's share of the load along a smooth transfer: 1 - S over the double
+    support after left heel strike, S over the one after right heel strike, S the quintic
+    smoothstep of the fraction of double support elapsed; 0 / 1 in single support."""
+    both = stance.all(1)
+    share = stance[:, 1].astype(float)
+    duration = np.count_nonzero(both) / 2 / len(both)
+    for k, rising in ((0, False), (1, True)):
+        rows = both & (side_phase[k] < 0.5)  # after this side's heel strike
+        u = np.clip(side_phase[k][rows] / duration, 0, 1)
+        smooth = u**3 * (10 - 15 * u + 6 * u**2)
+        share[rows] = smooth if rising else 1 - smooth
+    return share
+
+
+def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.ndarray,
+              stance_fraction: float, stride_frequency_hz: float, speed_m_s: float) -> CycleFit:
+    """The fitted cycle for `reference` coordinates (N_SAMPLES, len(COORDINATES)) sampled at
+    left-leg phases i / N_SAMPLES (pelvis translation ignored) and their second phase
+    derivatives `reference_acc`, see the module docstring."""
+    body = _Body(built)
+    phase = np.arange(N_SAMPLES) / N_SAMPLES
+    side_phase = np.stack([phase, (phase + 0.5) % 1.0])
+    belt_step = speed_m_s / stride_frequency_hz / N_SAMPLES
+    h = 1.0 / (stride_frequency_hz * N_SAMPLES)  # s between samples
+    stance = side_phase.T < stance_fraction  # (N, 2)
+    start = reference.copy()
+    start[:, :3] = 0.0
+    pos, mat = _reference_feet(body, start)
+    targets = []
+    for k in range(2):
+        idx = np.flatnonzero(stance[:, k])
+        idx = np.roll(idx, -int(np.argmin(side_phase[k][idx])))
+        targets.append(foot_targets(body, k, pos[:, k], mat[:, k], idx, belt_step))
+
+    transfer = _transfer(side_phase, stance)
+    var_cols = np.array([INDEX[n] for n in _VARIABLES])
+    n_var = len(var_cols)
+    index, weights = bspline.basis_weights(phase, N_KNOTS)
+    # Fixed coordinates: least-squares spline of the reference; variables start there too.
+    basis = np.zeros((N_SAMPLES, N_KNOTS))
+    np.put_along_axis(basis, index, weights, axis=1)
+    spline = np.linalg.lstsq(basis, reference, rcond=None)[0]
+    spline[:, :3] = 0.0
+    spline[:, INDEX["pelvis_z"]] = built.dims.hip_height_m - 0.02
+    touchdown = np.zeros((2, 2))
+    for k in range(2):  # start from the reference foot at heel strike
+        first = targets[k].idx[targets[k].in_stance][0]
+        touchdown[k] = pos[first, k, :2] - targets[k].origin[targets[k].in_stance][0, :2]
+    n_unknowns = N_KNOTS * n_var + 4
+    var_of = {name: i for i, name in enumerate(_VARIABLES)}
+    knee = [var_of[f"knee_flexion_{s}"] for s in SIDES]
+    leg_vars = np.arange(3, n_var)
+
+    def unknowns_to_state(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = spline.copy()
+        s[:, var_cols] = x[:N_KNOTS * n_var].reshape(n_var, N_KNOTS).T
+        return s, x[N_KNOTS * n_var:].reshape(2, 2)
+
+    def sample_cols(sample: np.ndarray) -> np.ndarray:
+        """(R, n_var * 4) columns of the spline unknowns that move q at each sample."""
+        return (np.arange(n_var)[None, :, None] * N_KNOTS + index[sample][:, None, :]).reshape(
+            len(sample), -1)
+
+    def sample_vals(sample: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        """(R, n_var * 4) Jacobian entries from d(residual)/d(variables) (R, n_var)."""
+        return (gradient[:, :, None] * weights[sample][:, None, :]).reshape(len(sample), -1)
+
+    index_dd, weights_dd = bspline.basis_weights(phase, N_KNOTS, derivative=2)
+
+    def sample_cols_dd(sample: np.ndarray) -> np.ndarray:
+        return (np.arange(n_var)[None, :, None] * N_KNOTS
+                + index_dd[sample][:, None, :]).reshape(len(sample), -1)
+
+    def sample_vals_dd(sample: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        return (gradient[:, :, None] * weights_dd[sample][:, None, :]).reshape(len(sample), -1)
+
+    def assemble(x: np.ndarray) -> tuple[scipy.sparse.csr_matrix, np.ndarray, float]:
+        s, td = unknowns_to_state(x)
+        q = bspline.evaluate(s, phase)
+        res = _Residuals(n_unknowns)
+        samples = np.arange(N_SAMPLES)
+        # Joint prior.
+        dev = (q[:, var_cols[leg_vars]] - reference[:, var_cols[leg_vars]]) / JOINT_SD_RAD
+        grad = np.zeros((N_SAMPLES * len(leg_vars), n_var))
+        grad[np.arange(len(grad)), np.tile(leg_vars, N_SAMPLES)] = 1.0 / JOINT_SD_RAD
+        rows = np.repeat(samples, len(leg_vars))
+        res.add(dev.ravel(), sample_cols(rows), sample_vals(rows, grad))
+        # Kinematics at each sample.
+        com, com_jac = np.empty((N_SAMPLES, 3)), np.empty((N_SAMPLES, 3, n_var))
+        contact_error = 0.0
+        momentum = np.empty((N_SAMPLES, 3))
+        qd = bspline.evaluate(s, phase, 1) * stride_frequency_hz
+        omega, _ = pelvis_angular_motion(q[:, 3:6], qd[:, 3:6], np.zeros((N_SAMPLES, 3)))
+        for i in range(N_SAMPLES):
+            body.set(q[i])
+            com[i] = body.data.subtree_com[body.pelvis]
+            com_jac[i] = body.com_jacobian()
+            momentum[i] = body.angular_momentum(qd[i], omega[i])
+        for k, target in enumerate(targets):
+            for j, i in enumerate(target.idx):
+                body.set(q[i])
+                jp, jr = body.foot_jacobians(k)
+                sd = 1.0 if target.in_stance[j] else EDGE_SD_FACTOR
+                goal = target.origin[j].copy()
+                goal[:2] += td[k]
+                error_p = body.data.xpos[body.foot[k]] - goal
+                if target.in_stance[j]:
+                    contact_error = max(contact_error, float(np.linalg.norm(error_p)))
+                error_r = -_rotation_error(target.rot[j],
+                                           body.data.xmat[body.foot[k]].reshape(3, 3))
+                r = np.concatenate([error_p / (CONTACT_SD_M * sd), error_r / (CONTACT_SD_RAD * sd)])
+                gradient = np.vstack([jp / (CONTACT_SD_M * sd), jr / (CONTACT_SD_RAD * sd)])
+                cols = sample_cols(np.full(6, i))
+                vals = sample_vals(np.full(6, i), gradient)
+                td_cols = np.full((6, 1), N_KNOTS * n_var + 2 * k)
+                td_cols[1] += 1
+                td_vals = np.zeros((6, 1))
+                td_vals[:2, 0] = -1.0 / (CONTACT_SD_M * sd)
+                res.add(r, np.hstack([cols, td_cols]), np.hstack([vals, td_vals]))
+            swing = np.setdiff1d(np.arange(N_SAMPLES), target.idx)
+            swing = swing[np.argsort((side_phase[k][swing] - stance_fraction) % 1.0)]
+            # Required clearance: 0 over the outer quarters of the swing, a smooth bump between.
+            u = np.clip((np.arange(1, len(swing) + 1) / (len(swing) + 1) - 0.25) / 0.5, 0, 1)
+            clearance = SWING_CLEARANCE_M * np.sin(np.pi * u) ** 2
+            for i, wanted in zip(swing, clearance, strict=True):
+                body.set(q[i])
+                height, dz = body.lowest_sphere(k)
+                if height < wanted:
+                    res.add(np.array([(height - wanted) / CLEARANCE_SD_M]),
+                            sample_cols(np.array([i])),
+                            sample_vals(np.array([i]), dz[None] / CLEARANCE_SD_M))
+        # Knee limit.
+        for v in knee:
+            low = q[:, var_cols[v]] < MIN_KNEE_FLEXION_RAD
+            rows = np.flatnonzero(low)
+            if len(rows):
+                grad = np.zeros((len(rows), n_var))
+                grad[:, v] = 1.0 / LIMIT_SD
+                res.add((q[rows, var_cols[v]] - MIN_KNEE_FLEXION_RAD) / LIMIT_SD,
+                        sample_cols(rows), sample_vals(rows, grad))
+        # Zero-moment point of the CoM against the CoP prior under the loaded feet.
+        acc = (np.roll(com, -1, 0) - 2 * com + np.roll(com, 1, 0)) / h**2
+        support = G + acc[:, 2]
+        # Rate of angular momentum about the CoM per kg: a lagged term (no gradient).
+        spin = (np.roll(momentum, -1, 0) - np.roll(momentum, 1, 0)) / (2 * h * body.mass)
+        spin_term = np.stack([-spin[:, 1], spin[:, 0]], 1)
+        cops = np.zeros((2, N_SAMPLES, 2))
+        for k, target in enumerate(targets):
+            cops[k, target.idx] = target.cop + td[k]
+        # Prior: the stance foot's CoP; over double support a point moving smoothly from the
+        # trailing to the leading foot's CoP, as the inverse dynamics shares the load.
+        along = cops[1] - cops[0]
+        prior = cops[0] + transfer[:, None] * along
+        dprior = np.stack([1 - transfer, transfer], 1)  # d(prior)/d(touchdown of each foot)
+        for axis, (goal, dgoal, sd, rows) in itertools.product(range(2), (
+                (prior, dprior, ZMP_SD_M, samples),)):
+            r = ((com[rows, axis] - goal[rows, axis]) * support[rows]
+                 - com[rows, 2] * acc[rows, axis] + spin_term[rows, axis]) / (G * sd)
+            # d r / d com at samples i-1, i, i+1 (axis and vertical components).
+            offset = com[rows, axis] - goal[rows, axis]
+            d_self = np.zeros((len(rows), 3))
+            d_self[:, axis] = support[rows] + 2 * com[rows, 2] / h**2
+            d_self[:, 2] = -2 * offset / h**2 - acc[rows, axis]
+            d_near = np.zeros((len(rows), 3))
+            d_near[:, axis] = -com[rows, 2] / h**2
+            d_near[:, 2] = offset / h**2
+            cols, vals = [], []
+            for shift, d in ((0, d_self), (1, d_near), (-1, d_near)):
+                neighbour = (rows + shift) % N_SAMPLES
+                grad = np.einsum("ti,tiv->tv", d, com_jac[neighbour]) / (G * sd)
+                cols.append(sample_cols(neighbour))
+                vals.append(sample_vals(neighbour, grad))
+            td_cols = np.tile(N_KNOTS * n_var + 2 * np.arange(2) + axis, (len(rows), 1))
+            td_vals = -dgoal[rows] * support[rows, None] / (G * sd)
+            res.add(r, np.hstack([*cols, td_cols]), np.hstack([*vals, td_vals]))
+        # Ground forces within physiological bounds: the whole-body CoM acceleration.
+        for axis in range(3):
+            cols, vals = [], []
+            for shift, w in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+                neighbour = (samples + shift) % N_SAMPLES
+                grad = w * com_jac[neighbour, axis] / (h**2 * COM_ACCEL_SD_M_S2)
+                cols.append(sample_cols(neighbour))
+                vals.append(sample_vals(neighbour, grad))
+            res.add(acc[:, axis] / COM_ACCEL_SD_M_S2, np.hstack(cols), np.hstack(vals))
+        # Smoothness: the correction (fit - reference) of each joint and the pelvis translation
+        # must not accelerate fast; the reference's own accelerations are kept.
+        accel = bspline.evaluate(s, phase, 2)[:, var_cols] * stride_frequency_hz**2
+        excess = accel - reference_acc[:, var_cols] * stride_frequency_hz**2
+        for v in range(n_var):
+            sd = ACCEL_SD_M_S2 if v < 3 else ACCEL_SD_RAD_S2
+            grad = np.zeros((N_SAMPLES, n_var))
+            grad[:, v] = stride_frequency_hz**2 / sd
+            res.add(excess[:, v] / sd, sample_cols_dd(samples), sample_vals_dd(samples, grad))
+        coefficients = x[:N_KNOTS * n_var].reshape(n_var, N_KNOTS)
+        knots = np.arange(N_KNOTS)
+        for v in (0, 1):
+            pin = 1 / (N_KNOTS * CONTACT_SD_M)
+            res.add(np.array([coefficients[v].mean() / CONTACT_SD_M]),
+                    (v * N_KNOTS + knots)[None], np.full((1, N_KNOTS), pin))
+        jac, r = res.system()
+        return jac, r, contact_error
+
+    x = np.concatenate([spline[:, var_cols].T.ravel(), touchdown.ravel()])
+    jac, r, contact_error = assemble(x)
+    cost = float(r @ r)
+    damping = 1e-3
+    for _ in range(ITERATIONS):
+        jtj = (jac.T @ jac).tocsc()
+        grad = jac.T @ r
+        diagonal = scipy.sparse.diags(jtj.diagonal() * damping + 1e-9)
+        step = scipy.sparse.linalg.spsolve(jtj + diagonal, -grad)
+        trial = x + step
+        jac_t, r_t, error_t = assemble(trial)
+        cost_t = float(r_t @ r_t)
+        if cost_t < cost:
+            x, jac, r, cost, contact_error = trial, jac_t, r_t, cost_t, error_t
+            damping = max(damping / 3, 1e-6)
+        else:
+            damping *= 10
+    s, td = unknowns_to_state(x)
+    return CycleFit(spline=s, touchdown=td, cost=cost, max_contact_error_m=contact_error)
