@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import scipy.linalg
 import scipy.sparse
-import scipy.sparse.linalg
 
 from exosim import bspline
 from exosim.dynamics import G
@@ -40,20 +40,21 @@ from exosim.trajectory import INDEX, matrix_to_quaternion, pelvis_angular_motion
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
 ITERATIONS = 12
-JOINT_SD_RAD = np.deg2rad(7.5)
-CONTACT_SD_M = 0.0014
-CONTACT_SD_RAD = np.deg2rad(0.5)
-EDGE_SD_FACTOR = 1.4  # landing and lift-off targets are softer
-ZMP_SD_M = 0.017
-COM_ACCEL_SD_M_S2 = 1.0  # whole-body CoM acceleration, m/s²
-ACCEL_SD_M_S2 = 2.0  # pelvis translational acceleration, m/s²
-ACCEL_SD_RAD_S2 = 35.0  # joint acceleration beyond the reference's, rad/s²
+JOINT_SD_RAD = np.deg2rad(4.8)
+CONTACT_SD_M = 0.0012
+CONTACT_SD_RAD = np.deg2rad(0.55)
+EDGE_SD_FACTOR = 2.7  # landing and lift-off targets are softer
+ZMP_SD_M = 0.02
+REFERENCE_STRIDE_FREQUENCY_HZ = 0.93  # the acceleration spreads below hold at this frequency
+COM_ACCEL_SD_M_S2 = 1.15  # whole-body CoM acceleration, m/s²
+ACCEL_SD_M_S2 = 3.2  # pelvis translational acceleration, m/s²
+ACCEL_SD_RAD_S2 = 36.0  # joint acceleration beyond the reference's, rad/s²
 SWING_CLEARANCE_M = 0.012
 CLEARANCE_SD_M = 0.003
 MIN_KNEE_FLEXION_RAD = np.deg2rad(3.0)
 LIMIT_SD = 0.001
-CONTACT_EDGE_CYCLES = 0.025  # landing before heel strike and lift-off after toe-off, cycles
-LIFT_OFF_CYCLES = 0.01  # lift-off after toe-off, cycles
+CONTACT_EDGE_CYCLES = 0.028  # landing before heel strike and lift-off after toe-off, cycles
+LIFT_OFF_CYCLES = 0.012  # lift-off after toe-off, cycles
 CONTACT_EDGE_LIFT_M = 0.008  # foot height at the far end of landing / lift-off, m
 FLAT_DEAD_ZONE_RAD = np.deg2rad(2.0)  # foot pitch within this of flat counts as flat
 COP_PRIOR = (0.1, 0.95)  # CoP prior along the sole over stance, heel = 0, toe = 1
@@ -317,6 +318,9 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
         targets.append(foot_targets(body, k, pos[:, k], mat[:, k], idx, belt_step))
 
     transfer = _transfer(side_phase, stance)
+    # Accelerations scale with the square of the stride frequency: so do their spreads.
+    tempo = (stride_frequency_hz / REFERENCE_STRIDE_FREQUENCY_HZ) ** 2
+    com_accel_sd = COM_ACCEL_SD_M_S2 * tempo
     var_cols = np.array([INDEX[n] for n in _VARIABLES])
     n_var = len(var_cols)
     index, weights = bspline.basis_weights(phase, N_KNOTS)
@@ -462,16 +466,16 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             cols, vals = [], []
             for shift, w in ((-1, 1.0), (0, -2.0), (1, 1.0)):
                 neighbour = (samples + shift) % N_SAMPLES
-                grad = w * com_jac[neighbour, axis] / (h**2 * COM_ACCEL_SD_M_S2)
+                grad = w * com_jac[neighbour, axis] / (h**2 * com_accel_sd)
                 cols.append(sample_cols(neighbour))
                 vals.append(sample_vals(neighbour, grad))
-            res.add(acc[:, axis] / COM_ACCEL_SD_M_S2, np.hstack(cols), np.hstack(vals))
+            res.add(acc[:, axis] / com_accel_sd, np.hstack(cols), np.hstack(vals))
         # Smoothness: the correction (fit - reference) of each joint and the pelvis translation
         # must not accelerate fast; the reference's own accelerations are kept.
         accel = bspline.evaluate(s, phase, 2)[:, var_cols] * stride_frequency_hz**2
         excess = accel - reference_acc[:, var_cols] * stride_frequency_hz**2
         for v in range(n_var):
-            sd = ACCEL_SD_M_S2 if v < 3 else ACCEL_SD_RAD_S2
+            sd = (ACCEL_SD_M_S2 if v < 3 else ACCEL_SD_RAD_S2) * tempo
             grad = np.zeros((N_SAMPLES, n_var))
             grad[:, v] = stride_frequency_hz**2 / sd
             res.add(excess[:, v] / sd, sample_cols_dd(samples), sample_vals_dd(samples, grad))
@@ -489,10 +493,11 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     cost = float(r @ r)
     damping = 1e-3
     for _ in range(ITERATIONS):
-        jtj = (jac.T @ jac).tocsc()
+        jtj = (jac.T @ jac).toarray()  # dense: the couplings fill the factor anyway
         grad = jac.T @ r
-        diagonal = scipy.sparse.diags(jtj.diagonal() * damping + 1e-9)
-        step = scipy.sparse.linalg.spsolve(jtj + diagonal, -grad)
+        jtj[np.diag_indices_from(jtj)] *= 1 + damping
+        jtj[np.diag_indices_from(jtj)] += 1e-9
+        step = scipy.linalg.cho_solve(scipy.linalg.cho_factor(jtj), -grad)
         trial = x + step
         jac_t, r_t, error_t = assemble(trial)
         cost_t = float(r_t @ r_t)

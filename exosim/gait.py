@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from exosim import bspline, cycle_fit, fourier, reference
 from exosim.model import HumanoidModel, build
@@ -31,6 +32,8 @@ from exosim.subject import Subject
 from exosim.trajectory import COORDINATES, INDEX, Trajectory
 
 K_CYCLE = reference.N_HARMONICS
+SPEED_GRID_M_S = (0.5, 0.725, 0.95, 1.175, 1.4, 1.625, 1.85)  # cycles of long protocols
+MAX_EXACT_SPEEDS = 3  # protocols with up to this many walking speeds get exact cycles
 HIP_GAIN_ITERATIONS = 3
 _CURVE_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
                  "ankle_dorsiflexion")  # leg joints with normative curves
@@ -198,97 +201,144 @@ def standing_pose(built: HumanoidModel) -> np.ndarray:
     return pose
 
 
+@dataclass(frozen=True, eq=False)
+class GaitFamily:
+    """Cycles of one person at several speeds, interpolated (cubic in speed) in between.
+
+    Below the slowest cycle's speed (only in start-stop ramps) the slowest cycle fades to upright
+    standing with a quintic smoothstep in speed; contact is only kinematically blended there.
+
+    Attributes:
+        cycles: the synthesised cycles, by increasing speed.
+        standing: (len(COORDINATES),) the upright standing pose.
+    """
+
+    cycles: tuple[GaitCycle, ...]
+    standing: np.ndarray
+
+    def __post_init__(self) -> None:
+        speeds = np.array([c.speed_m_s for c in self.cycles])
+        n = len(speeds)
+        if n > 1:  # speed weights of each cycle: a cubic spline through unit vectors
+            weights = CubicSpline(speeds, np.eye(n), bc_type="natural") if n > 2 else None
+        else:
+            weights = None
+        object.__setattr__(self, "_speeds", speeds)
+        object.__setattr__(self, "_weights", weights)
+
+    @property
+    def speeds_m_s(self) -> np.ndarray:
+        return self._speeds
+
+    def speed_weights(self, speed: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """(T, n_cycles) weight of each cycle (or its derivative in speed) at `speed` (T,)."""
+        v = np.clip(speed, self._speeds[0], self._speeds[-1])
+        n = len(self._speeds)
+        if n == 1:
+            return np.full((len(v), 1), 1.0 if derivative == 0 else 0.0)
+        if n == 2:
+            span = self._speeds[1] - self._speeds[0]
+            u = (v - self._speeds[0]) / span
+            if derivative == 0:
+                return np.stack([1 - u, u], 1)
+            return np.stack([-np.ones_like(u), np.ones_like(u)], 1) / span if derivative == 1 \
+                else np.zeros((len(v), 2))
+        out = self._weights(v, derivative)
+        if derivative:  # beyond the ends the family is held constant
+            out[(speed < self._speeds[0]) | (speed > self._speeds[-1])] = 0.0
+        return out
+
+    def property_at(self, name: str, speed: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """A scalar cycle property (stride frequency, stance fraction) at `speed`, interpolated."""
+        values = np.array([getattr(c, name) for c in self.cycles])
+        return self.speed_weights(speed, derivative) @ values
+
+
+def family_speeds(protocol: SpeedProfile) -> tuple[float, ...]:
+    """Speeds at which to synthesise cycles for `protocol`: its hold speeds when it has at most
+    `MAX_EXACT_SPEEDS` walking speeds (each then exact), else the grid `SPEED_GRID_M_S`."""
+    walking = sorted({round(float(v), 6) for v in protocol.speeds_m_s if v > 0})
+    if len(walking) <= MAX_EXACT_SPEEDS:
+        return tuple(walking)
+    return SPEED_GRID_M_S
+
+
+def gait_family(subject: Subject, speeds_m_s: tuple[float, ...],
+                style: GaitStyle | None = None) -> GaitFamily:
+    """The subject's cycles at `speeds_m_s` (ascending, each in [0.5, 1.85] m/s)."""
+    style = GaitStyle.sample(subject.seed) if style is None else style
+    built = build(subject, exo=None, scene="none")
+    cycles = tuple(synthesize_cycle(built, v, style) for v in sorted(speeds_m_s))
+    return GaitFamily(cycles=cycles, standing=standing_pose(built))
+
+
+def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic smoothstep of u clipped to [0, 1] and its first two derivatives in u."""
+    u = np.clip(u, 0.0, 1.0)
+    return (u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2,
+            60 * u * (1 - u) * (1 - 2 * u))
+
+
 def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 100.0,
-                   style: GaitStyle | None = None) -> Trajectory:
+                   style: GaitStyle | None = None, family: GaitFamily | None = None,
+                   ) -> Trajectory:
     """The subject's reference kinematics along a speed protocol, sampled at `rate_hz`.
 
-    Each hold speed has its own synthesised cycle; during a ramp between two holds the motion is
-    the blend (1 - s) cycle_a + s cycle_b with s = (v - v_a) / (v_b - v_a) (C2 in time, like the
-    speed), and the stride frequency blends alike. Speed 0 is upright standing. Contact is exact
-    only in steady walking; ramps are kinematic blends.
+    q(t) = C(phase(t); v(t)): the cycle family evaluated at the belt speed, with
+    phase' = stride frequency(v). Velocities and accelerations are analytic (chain rule through
+    the phase and the speed). Speed 0 is upright standing.
 
     Args:
         subject: the person; `style` defaults to `GaitStyle.sample(subject.seed)`.
         protocol: belt speed schedule (`exosim.protocols`).
         rate_hz: sampling rate, Hz, in [50, 2000].
+        family: precomputed cycles (`gait_family`); by default those of `family_speeds`.
     """
     if not 50 <= rate_hz <= 2000:
         raise ValueError(f"rate_hz = {rate_hz!r} is outside the allowed range [50, 2000] Hz")
-    style = GaitStyle.sample(subject.seed) if style is None else style
-    built = build(subject, exo=None, scene="none")
-    speeds = np.asarray(protocol.speeds_m_s, float)
-    walking = {float(v): synthesize_cycle(built, float(v), style) for v in set(speeds) if v > 0}
-    standing = standing_pose(built)
-
+    if family is None:
+        family = gait_family(subject, family_speeds(protocol), style)
     time = np.arange(round(protocol.duration_s * rate_hz)) / rate_hz
-    segment = np.searchsorted(protocol.knots_s, time, side="right") - 1
-    speed, accel, jerk = protocol.speed(time), protocol.acceleration(time), protocol.jerk(time)
-    distance = protocol.distance(time)
+    v, dv, ddv = protocol.speed(time), protocol.acceleration(time), protocol.jerk(time)
 
-    def frequency(v: float) -> float:
-        return walking[v].stride_frequency_hz if v > 0 else 0.0
+    frequency = family.property_at("stride_frequency_hz", v)
+    dfrequency = family.property_at("stride_frequency_hz", v, 1) * dv
+    stance_fraction = family.property_at("stance_fraction", v)
+    # Phase: the integral of the stride frequency (trapezoid on a 10x finer grid).
+    fine = np.linspace(0.0, time[-1], 10 * (len(time) - 1) + 1) if len(time) > 1 else time
+    fine_f = family.property_at("stride_frequency_hz", protocol.speed(fine))
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (fine_f[1:] + fine_f[:-1])
+                                                  * np.diff(fine))])
+    phase = np.interp(time, fine, cumulative)
 
-    # Blend weight s of the current segment's cycle against the previous one, and the phase.
-    s, ds, dds = np.ones_like(time), np.zeros_like(time), np.zeros_like(time)
-    prev = np.where(segment > 0, speeds[np.maximum(segment - 1, 0)], speeds[0])
-    cur = speeds[segment]
-    ramp = prev != cur
-    dv = np.where(ramp, cur - prev, 1.0)
-    s = np.where(ramp, (speed - prev) / dv, 1.0)
-    ds = np.where(ramp, accel / dv, 0.0)
-    dds = np.where(ramp, jerk / dv, 0.0)
-    f_prev = np.array([frequency(v) for v in prev])
-    f_cur = np.array([frequency(v) for v in cur])
-    knot_time = protocol.knots_s[segment]
-    knot_distance = protocol.distance(knot_time)
-    blend_integral = np.where(
-        ramp, (distance - knot_distance - prev * (time - knot_time)) / dv, time - knot_time)
-    within = f_prev * (time - knot_time) + (f_cur - f_prev) * blend_integral
-    segment_phase = np.zeros(len(protocol.knots_s))
-    for k in range(1, len(protocol.knots_s)):  # phase accumulated at each segment start
-        t0, t1 = protocol.knots_s[k - 1], protocol.knots_s[k]
-        fa = frequency(speeds[k - 2]) if k >= 2 else frequency(speeds[0])
-        fb = frequency(speeds[k - 1])
-        if k >= 2 and speeds[k - 2] != speeds[k - 1]:
-            integral = (protocol.distance(t1) - protocol.distance(t0)
-                        - speeds[k - 2] * (t1 - t0)) / (speeds[k - 1] - speeds[k - 2])
-        else:
-            integral = t1 - t0
-        segment_phase[k] = segment_phase[k - 1] + fa * (t1 - t0) + (fb - fa) * integral
-    phase = segment_phase[segment] + within
-    dphase = f_prev + (f_cur - f_prev) * s
-    ddphase = (f_cur - f_prev) * ds
-
+    w = family.speed_weights(v)
+    dw = family.speed_weights(v, 1) * dv[:, None]
+    ddw = family.speed_weights(v, 2) * dv[:, None] ** 2 + family.speed_weights(v, 1) * ddv[:, None]
     n = len(COORDINATES)
-    q, qd, qdd = np.zeros((len(time), n)), np.zeros((len(time), n)), np.zeros((len(time), n))
-    stance = np.zeros((len(time), 2), bool)
-    for speed_value, weight, dweight, ddweight in (
-            (prev, 1 - s, -ds, -dds), (cur, s, ds, dds)):
-        for v in np.unique(speed_value):
-            rows = (speed_value == v) & (weight != 0)
-            if not rows.any():
-                continue
-            w, dw, ddw = weight[rows, None], dweight[rows, None], ddweight[rows, None]
-            if v == 0:
-                q[rows] += w * standing
-                qd[rows] += dw * standing
-                qdd[rows] += ddw * standing
-                stance[rows] |= (w >= 0.5)
-                continue
-            p, dp, ddp = phase[rows], dphase[rows, None], ddphase[rows, None]
-            value = bspline.evaluate(walking[v].spline, p)
-            d1 = bspline.evaluate(walking[v].spline, p, 1)
-            d2 = bspline.evaluate(walking[v].spline, p, 2)
-            q[rows] += w * value
-            qd[rows] += dw * value + w * d1 * dp
-            qdd[rows] += ddw * value + 2 * dw * d1 * dp + w * (d2 * dp**2 + d1 * ddp)
-            side_phase = np.stack([p, p + 0.5], axis=1) % 1.0
-            in_stance = side_phase < walking[v].stance_fraction
-            stance[rows] |= in_stance & (w >= 0.5)
+    walk, dwalk, ddwalk = (np.zeros((len(time), n)) for _ in range(3))
+    for k, cycle in enumerate(family.cycles):
+        value, d1, d2 = (cycle.evaluate(phase, order) for order in range(3))
+        walk += w[:, k, None] * value
+        dwalk += dw[:, k, None] * value + w[:, k, None] * d1 * frequency[:, None]
+        ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]
+                   + w[:, k, None] * (d2 * frequency[:, None] ** 2 + d1 * dfrequency[:, None]))
+    # Fade to standing below the slowest cycle.
+    slowest = family.speeds_m_s[0]
+    a, da, dda = _smoothstep(v / slowest)
+    da, dda = da / slowest, dda / slowest**2
+    a_t, a_tt = da * dv, dda * dv**2 + da * ddv
+    offset = walk - family.standing
+    q = family.standing + a[:, None] * offset
+    qd = a_t[:, None] * offset + a[:, None] * dwalk
+    qdd = a_tt[:, None] * offset + 2 * a_t[:, None] * dwalk + a[:, None] * ddwalk
+
     phases = np.stack([phase, phase + 0.5], axis=1) % 1.0
-    info = {"protocol": protocol.name, "hold_speeds_m_s": sorted(walking),
-            "stride_frequency_hz": {str(v): c.stride_frequency_hz for v, c in walking.items()},
-            "hip_gain": {str(v): c.hip_gain for v, c in walking.items()},
+    stance = (phases < stance_fraction[:, None]) | (a < 0.5)[:, None]
+    info = {"protocol": protocol.name,
+            "cycle_speeds_m_s": [float(s) for s in family.speeds_m_s],
+            "stride_frequency_hz": [c.stride_frequency_hz for c in family.cycles],
+            "hip_gain": [c.hip_gain for c in family.cycles],
+            "max_contact_error_m": [c.max_contact_error_m for c in family.cycles],
             "style_seed": subject.seed}
-    return Trajectory(time_s=time, q=q, qd=qd, qdd=qdd, belt_speed_m_s=speed, phase=phases,
+    return Trajectory(time_s=time, q=q, qd=qd, qdd=qdd, belt_speed_m_s=v, phase=phases,
                       stance=stance, subject=subject, rate_hz=rate_hz, info=info)
