@@ -14,7 +14,8 @@ translation and both legs that minimise, by Gauss-Newton (Levenberg-Marquardt) l
   CoP prior under the stance foot (heel to toe through stance), which over double support moves
   smoothly from the trailing to the leading foot as `exosim.dynamics` shares the load — so that
   real feet could supply the ground force (`ZMP_SD_M`);
-- the whole-body CoM acceleration (`COM_ACCEL_SD_M_S2`: ground forces stay near body weight),
+- the whole-body CoM's vertical acceleration (`COM_ACCEL_SD_M_S2`: the vertical ground force
+  stays near body weight),
   the pelvis acceleration, and the joints' acceleration beyond the normative curves'
   (`ACCEL_SD_M_S2`, `ACCEL_SD_RAD_S2`): corrections are slow;
 - one-sided penalties: swing-foot clearance at mid-swing (`SWING_CLEARANCE_M`), knee flexion
@@ -461,8 +462,9 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             td_cols = np.tile(N_KNOTS * n_var + 2 * np.arange(2) + axis, (len(rows), 1))
             td_vals = -dgoal[rows] * support[rows, None] / (G * sd)
             res.add(r, np.hstack([*cols, td_cols]), np.hstack([*vals, td_vals]))
-        # Ground forces within physiological bounds: the whole-body CoM acceleration.
-        for axis in range(3):
+        # Vertical ground force near body weight: the whole-body CoM's vertical acceleration
+        # (the horizontal one is the braking and propulsion that the ZMP term shapes).
+        for axis in (2,):
             cols, vals = [], []
             for shift, w in ((-1, 1.0), (0, -2.0), (1, 1.0)):
                 neighbour = (samples + shift) % N_SAMPLES
