@@ -5,9 +5,11 @@ Method (kinematics-only inverse dynamics, as with motion capture without force p
    the generalised forces the motion needs; those on the pelvis free joint are the total external
    wrench (the ground's).
 2. That wrench is shared between the feet on the belt: all of it on the single stance foot;
-   over double support it passes from the trailing to the leading foot along a C2 smoothstep in
-   time (the smooth-transition assumption of Ren, Jones & Howard 2008, J Biomech 41:2750); when
-   standing, by where the wrench's centre of pressure lies between the feet (`load_shares`).
+   over double support the vertical force passes from the trailing to the leading foot along a
+   C2 smoothstep in time (the smooth-transition assumption of Ren, Jones & Howard 2008, J Biomech
+   41:2750; when standing, by where the wrench's centre of pressure lies between the feet,
+   `load_shares`), and each foot's horizontal force leans toward the centre of mass, so the
+   leading foot brakes while the trailing foot pushes off (`split_force`).
 3. Each loaded foot's centre of pressure (on the belt plane) and free moment (about the vertical)
    are the least-norm deviation from a prior (CoP travelling heel -> toe through stance, no free
    moment) that reproduces the required moment exactly; the CoP is then kept inside the foot's
@@ -128,6 +130,24 @@ def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_
     return shares
 
 
+def split_force(force_n: np.ndarray, shares: np.ndarray, cop_prior_m: np.ndarray,
+                com_m: np.ndarray) -> np.ndarray:
+    """(T, 2, 3) each foot's ground force from the total `force_n` (T, 3).
+
+    Vertically the feet carry `shares` of the total. Horizontally each foot's force first points
+    along the line from its CoP prior (`cop_prior_m` (T, 2, 3)) to the centre of mass `com_m`
+    (T, 3), as an inverted pendulum's does, so that over double support the leading foot brakes
+    while the trailing one pushes off; what that leaves of the total horizontal force is shared
+    like the vertical force. The feet's forces sum to the total.
+    """
+    vertical = shares * force_n[:, None, 2]
+    lean = (com_m[:, None, :2] - cop_prior_m[..., :2]) / np.maximum(
+        com_m[:, None, 2:3] - cop_prior_m[..., 2:3], 0.1)
+    horizontal = vertical[..., None] * lean
+    horizontal += shares[..., None] * (force_n[:, None, :2] - horizontal.sum(1, keepdims=True))
+    return np.concatenate([horizontal, vertical[..., None]], -1)
+
+
 def stance_progress(stance: np.ndarray) -> np.ndarray:
     """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike)."""
     progress = np.zeros(stance.shape)
@@ -161,6 +181,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     anchors, axes = np.empty((n, len(hinge_ids), 3)), np.empty((n, len(hinge_ids), 3))
     foot_pos, foot_mat = np.empty((n, 2, 3)), np.empty((n, 2, 3, 3))
     pelvis_pos, pelvis_mat = np.empty((n, 3)), np.empty((n, 3, 3))
+    com = np.empty((n, 3))
     for i in range(n):
         data.qpos[:], data.qvel[:], data.qacc[:] = qpos[i], qvel[i], qacc[i]
         mujoco.mj_inverse(model, data)
@@ -168,6 +189,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
         anchors[i], axes[i] = data.xanchor[hinge_ids], data.xaxis[hinge_ids]
         foot_pos[i], foot_mat[i] = data.xpos[feet], data.xmat[feet].reshape(2, 3, 3)
         pelvis_pos[i], pelvis_mat[i] = data.xpos[pelvis], data.xmat[pelvis].reshape(3, 3)
+        com[i] = data.subtree_com[pelvis]
 
     # Total external wrench: force, and moment about the world origin.
     force = qfrc[:, root_dof:root_dof + 3]
@@ -182,7 +204,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
     prior = heel + along[..., None] * (toe - heel)  # (T, 2, 3)
     shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
-    foot_force = shares[:, :, None] * force[:, None, :]  # (T, 2, 3)
+    foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
 
     # Unknowns x = (px_l, py_l, tz_l, px_r, py_r, tz_r); A x = moment about the origin.
     a = np.zeros((n, 3, 6))

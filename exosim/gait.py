@@ -34,6 +34,7 @@ from exosim.trajectory import COORDINATES, INDEX, Trajectory
 K_CYCLE = reference.N_HARMONICS
 SPEED_GRID_M_S = (0.5, 0.725, 0.95, 1.175, 1.4, 1.625, 1.85)  # cycles of long protocols
 MAX_EXACT_SPEEDS = 3  # protocols with up to this many walking speeds get exact cycles
+FAMILY_SPEED_JOIN_M_S = 0.15  # the family's speed leaves its slowest cycle smoothly over this
 HIP_GAIN_ITERATIONS = 3
 _CURVE_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
                  "ankle_dorsiflexion")  # leg joints with normative curves
@@ -240,10 +241,11 @@ class GaitFamily:
             span = self._speeds[1] - self._speeds[0]
             u = (v - self._speeds[0]) / span
             if derivative == 0:
-                return np.stack([1 - u, u], 1)
-            return np.stack([-np.ones_like(u), np.ones_like(u)], 1) / span if derivative == 1 \
-                else np.zeros((len(v), 2))
-        out = self._weights(v, derivative)
+                out = np.stack([1 - u, u], 1)
+            else:
+                out = np.stack([-np.ones_like(u), np.ones_like(u)], 1) / span * (derivative == 1)
+        else:
+            out = self._weights(v, derivative)
         if derivative:  # beyond the ends the family is held constant
             out[(speed < self._speeds[0]) | (speed > self._speeds[-1])] = 0.0
         return out
@@ -270,6 +272,23 @@ def gait_family(subject: Subject, speeds_m_s: tuple[float, ...],
     built = build(subject, exo=None, scene="none")
     cycles = tuple(synthesize_cycle(built, v, style) for v in sorted(speeds_m_s))
     return GaitFamily(cycles=cycles, standing=standing_pose(built))
+
+
+def _family_speed(speed: np.ndarray, dspeed: np.ndarray, ddspeed: np.ndarray, slowest: float,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The speed at which the family is evaluated, and its time derivatives: the belt speed,
+    held at the slowest cycle's below it, joined C2 over `FAMILY_SPEED_JOIN_M_S` by
+    v = slowest + w P(x), P(x) = 6x³ - 8x⁴ + 3x⁵ (P, P', P'' = 0, 0, 0 at x = 0; 1, 1, 0 at 1)."""
+    width = FAMILY_SPEED_JOIN_M_S
+    x = np.clip((speed - slowest) / width, 0.0, 1.0)
+    p = x**3 * (6 - 8 * x + 3 * x**2)
+    dp = x**2 * (18 - 32 * x + 15 * x**2)
+    ddp = x * (36 - 96 * x + 60 * x**2) / width
+    joined = speed < slowest + width
+    v = np.where(joined, slowest + width * p, speed)
+    dv = np.where(joined, dp * dspeed, dspeed)
+    ddv = np.where(joined, ddp * dspeed**2 + dp * ddspeed, ddspeed)
+    return v, dv, ddv
 
 
 def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -299,14 +318,18 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
     if family is None:
         family = gait_family(subject, family_speeds(protocol), style)
     time = np.arange(round(protocol.duration_s * rate_hz)) / rate_hz
-    v, dv, ddv = protocol.speed(time), protocol.acceleration(time), protocol.jerk(time)
+    belt, dbelt, ddbelt = protocol.speed(time), protocol.acceleration(time), protocol.jerk(time)
+    slowest = family.speeds_m_s[0]
+    v, dv, ddv = _family_speed(belt, dbelt, ddbelt, slowest)
 
     frequency = family.property_at("stride_frequency_hz", v)
     dfrequency = family.property_at("stride_frequency_hz", v, 1) * dv
     stance_fraction = family.property_at("stance_fraction", v)
     # Phase: the integral of the stride frequency (trapezoid on a 10x finer grid).
     fine = np.linspace(0.0, time[-1], 10 * (len(time) - 1) + 1) if len(time) > 1 else time
-    fine_f = family.property_at("stride_frequency_hz", protocol.speed(fine))
+    fine_v = _family_speed(protocol.speed(fine), np.zeros(len(fine)), np.zeros(len(fine)),
+                           slowest)[0]
+    fine_f = family.property_at("stride_frequency_hz", fine_v)
     cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (fine_f[1:] + fine_f[:-1])
                                                   * np.diff(fine))])
     phase = np.interp(time, fine, cumulative)
@@ -323,10 +346,9 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
         ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]
                    + w[:, k, None] * (d2 * frequency[:, None] ** 2 + d1 * dfrequency[:, None]))
     # Fade to standing below the slowest cycle.
-    slowest = family.speeds_m_s[0]
-    a, da, dda = _smoothstep(v / slowest)
+    a, da, dda = _smoothstep(belt / slowest)
     da, dda = da / slowest, dda / slowest**2
-    a_t, a_tt = da * dv, dda * dv**2 + da * ddv
+    a_t, a_tt = da * dbelt, dda * dbelt**2 + da * ddbelt
     offset = walk - family.standing
     q = family.standing + a[:, None] * offset
     qd = a_t[:, None] * offset + a[:, None] * dwalk
@@ -340,5 +362,5 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
             "hip_gain": [c.hip_gain for c in family.cycles],
             "max_contact_error_m": [c.max_contact_error_m for c in family.cycles],
             "style_seed": subject.seed}
-    return Trajectory(time_s=time, q=q, qd=qd, qdd=qdd, belt_speed_m_s=v, phase=phases,
+    return Trajectory(time_s=time, q=q, qd=qd, qdd=qdd, belt_speed_m_s=belt, phase=phases,
                       stance=stance, subject=subject, rate_hz=rate_hz, info=info)

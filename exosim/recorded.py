@@ -1,0 +1,184 @@
+"""A person's own recorded kinematics (OpenSim `.mot`/`.sto` or CSV) as a `Trajectory`.
+
+Steps of `trajectory_from_kinematics`:
+1. Resample to a uniform rate and low-pass with a zero-lag 4th-order Butterworth
+   (`io.resample_and_filter`; default cut-off 6 Hz, as OpenSim subject01's walk_Setup_ID.xml).
+   Coordinates the file lacks are 0 (listed in `info["missing"]`): pelvis_x/y, frontal and
+   transverse angles of a planar record, subtalar inversion.
+2. Velocities and accelerations are the analytic derivatives of a not-a-knot cubic spline
+   through the filtered samples (no finite differences).
+3. Vertical offset: the file's pelvis height refers to its own model's pelvis origin, so pelvis_z
+   is shifted until the lowest contact sphere over the whole record just touches the floor
+   (z = 0), by MuJoCo forward kinematics on the subject's model.
+4. Stance per foot: its lowest point — the bottoms of its contact spheres or its sole's toe end
+   (site `sole_toe_*`) — is within `CONTACT_HEIGHT_M` of the floor and slides less than
+   `CONTACT_SLIP_M_S` against the belt (horizontal velocity minus the belt's, the belt's taken
+   as the median backward speed of the feet's lowest points while near the floor: ~0
+   overground). Then swing gaps shorter than `MIN_SWING_S` are closed and stance runs shorter
+   than `MIN_STANCE_S` dropped (runs touching the record's ends are kept).
+5. `belt_speed_m_s`: the mean backward speed of the stance feet's lowest points, constant.
+   Phase per leg: 0 at each detected heel strike, rising linearly to 1 at the next; NaN before
+   the first and from the last heel strike on (no complete stride there).
+
+Thresholds, measured on OpenSim subject01 (treadmill walk, force-plate events from its GRF file):
+another model's kinematics put this model's stance foot up to ~17 mm above the floor level
+that the other foot sets, and the 6 Hz filter rounds off the landing, so the heel is still
+~35 mm up at the force-plate heel strike; the toe passes within ~10 mm of the floor in
+mid-swing, but moving forward at > 3 m/s. The toe end is included because the rigid model foot
+lifts its forefoot spheres ~60 ms before the recorded foot, which bends at the toes, leaves the
+ground. With 40 mm and 0.5 m/s heel strikes come 0-25 ms late and toe-offs within 10 ms of the
+force plates, stance fraction 0.62-0.64 (force plates 0.64), for modelled heights 1.75-2.0 m.
+
+A planar record (no pelvis_y, obliquity or hip adduction) cannot bring the body over the stance
+foot, so its pelvis residual moment about the forward axis is large (~0.4 Nm/kg RMS for
+subject01); the sagittal moments do not depend on it.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from exosim.io import DEFAULT_CUTOFF_HZ, DEFAULT_REQUIRED, Kinematics, resample_and_filter
+from exosim.model import FOOT_CONTACTS, SIDES, HumanoidModel, build
+from exosim.subject import Subject
+from exosim.trajectory import COORDINATES, INDEX, Trajectory
+
+CONTACT_HEIGHT_M = 0.04  # a foot's lowest point at most this far above the floor, m
+CONTACT_SLIP_M_S = 0.5  # and sliding at most this fast against the belt, m/s
+MIN_STANCE_S = 0.1  # shorter stance runs are dropped, s
+MIN_SWING_S = 0.1  # shorter swing gaps are closed, s
+
+
+def _foot_points(built: HumanoidModel, trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and velocities (T, 2, 4, 3) of each foot's (left, right) candidate contact
+    points: the bottoms of its `FOOT_CONTACTS` spheres, then its sole's toe end; m, m/s."""
+    model = built.model
+    data = mujoco.MjData(model)
+    qpos, qvel, _ = trajectory.mujoco_state(model)
+    spheres = [[model.geom(f"{c}_{s}").id for c in FOOT_CONTACTS] for s in SIDES]
+    toes = [model.site(f"sole_toe_{s}").id for s in SIDES]
+    n = len(trajectory)
+    points, velocities = np.empty((n, 2, 4, 3)), np.empty((n, 2, 4, 3))
+    jacobian = np.empty((3, model.nv))
+    for i in range(n):
+        data.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        for k in range(2):
+            points[i, k, :3] = data.geom_xpos[spheres[k]]
+            points[i, k, :3, 2] -= model.geom_size[spheres[k], 0]
+            points[i, k, 3] = data.site_xpos[toes[k]]
+            bodies = [*model.geom_bodyid[spheres[k]], model.site_bodyid[toes[k]]]
+            for j, body in enumerate(bodies):
+                mujoco.mj_jac(model, data, jacobian, None, points[i, k, j], body)
+                velocities[i, k, j] = jacobian @ qvel[i]
+    return points, velocities
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of the True runs of a 1-D boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return edges[::2], edges[1::2]
+
+
+def _debounce(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
+    """Close interior False gaps shorter than `min_off` samples, then drop interior True runs
+    shorter than `min_on`; runs touching either end of the record are kept."""
+    out = mask.copy()
+    for value, shortest in ((False, min_off), (True, min_on)):
+        starts, ends = _runs(out == value)
+        for start, end in zip(starts, ends, strict=True):
+            if start > 0 and end < len(out) and end - start < shortest:
+                out[start:end] = not value
+    return out
+
+
+def _heel_strikes(stance: np.ndarray) -> np.ndarray:
+    """Indices of the first samples of one foot's stance runs (not one at the record's start)."""
+    return np.flatnonzero(stance[1:] & ~stance[:-1]) + 1
+
+
+def _phase(strikes: np.ndarray, n: int) -> np.ndarray:
+    """(n,) phase of one leg: linear 0 -> 1 between successive heel strikes, NaN elsewhere."""
+    phase = np.full(n, np.nan)
+    for start, end in itertools.pairwise(strikes):
+        phase[start:end] = np.arange(end - start) / (end - start)
+    return phase
+
+
+def trajectory_from_kinematics(kin: Kinematics, subject: Subject, rate_hz: float = 100.0,
+                               cutoff_hz: float | None = DEFAULT_CUTOFF_HZ) -> Trajectory:
+    """The `Trajectory` of recorded kinematics on `subject`'s model (see the module docstring).
+
+    Args:
+        kin: the record (`io.read_kinematics`), humanoid coordinates in rad and m.
+        subject: the person whose model carries the motion.
+        rate_hz: sampling rate of the result, Hz.
+        cutoff_hz: low-pass cut-off of the zero-lag Butterworth filter, Hz; None: no filter.
+
+    Returns:
+        The trajectory; `info` holds `source`, `missing` (coordinates set to 0), `cutoff_hz`,
+        `vertical_offset_m` (added to pelvis_z), `belt_speed_m_s`, `strides` (complete strides
+        per leg) and `stance_fraction` (per leg, over its complete strides).
+
+    Raises:
+        ValueError: the sagittal hip angles are missing, a bad rate or cut-off, a foot that never
+            touches the floor, or no complete stride (two heel strikes of one foot).
+    """
+    absent = [name for name in DEFAULT_REQUIRED if name not in kin.coordinates]
+    if absent:
+        raise ValueError(f"{kin.source}: missing coordinates {absent}; inverse dynamics of a "
+                         f"record needs at least {list(DEFAULT_REQUIRED)}")
+    filtered = resample_and_filter(kin, rate_hz, cutoff_hz)
+    time = filtered.time_s
+    n = len(time)
+    q = np.zeros((n, len(COORDINATES)))
+    for name, values in filtered.coordinates.items():
+        q[:, INDEX[name]] = values
+    spline = CubicSpline(time, q, axis=0)
+    trajectory = Trajectory(time_s=time, q=q, qd=spline(time, 1), qdd=spline(time, 2),
+                            belt_speed_m_s=np.zeros(n), phase=np.full((n, 2), np.nan),
+                            stance=np.zeros((n, 2), bool), subject=subject, rate_hz=rate_hz)
+
+    points, velocities = _foot_points(build(subject, exo=None, scene="none"), trajectory)
+    offset = -float(points[:, :, :3, 2].min())
+    q[:, INDEX["pelvis_z"]] += offset
+    points[..., 2] += offset
+    lowest = points[..., 2].argmin(axis=2)[..., None, None]  # (T, 2, 1, 1)
+    height = np.take_along_axis(points, lowest, axis=2)[:, :, 0, 2]  # (T, 2)
+    velocity = np.take_along_axis(velocities, lowest, axis=2)[:, :, 0]  # (T, 2, 3)
+    near = height < CONTACT_HEIGHT_M
+    belt = float(np.median(-velocity[..., 0][near]))
+    slip = np.hypot(velocity[..., 0] + belt, velocity[..., 1])
+    contact = near & (slip < CONTACT_SLIP_M_S)
+    min_on, min_off = (round(s * rate_hz) for s in (MIN_STANCE_S, MIN_SWING_S))
+    stance = np.stack([_debounce(contact[:, k], min_on, min_off) for k in range(2)], axis=1)
+    for k, side in enumerate(SIDES):
+        if not stance[:, k].any():
+            raise ValueError(f"{kin.source}: no stance detected for foot_{side}: its lowest "
+                             f"point never comes within {CONTACT_HEIGHT_M * 1000:.0f} mm of the "
+                             f"floor sliding under {CONTACT_SLIP_M_S} m/s")
+    strikes = [_heel_strikes(stance[:, k]) for k in range(2)]
+    strides = {side: max(len(strikes[k]) - 1, 0) for k, side in enumerate(SIDES)}
+    if not any(strides.values()):
+        found = {side: time[strikes[k]].round(3).tolist() for k, side in enumerate(SIDES)}
+        raise ValueError(f"{kin.source}: the {time[-1] - time[0]:.3f} s record holds no "
+                         f"complete stride (two heel strikes of one foot); heel strikes at "
+                         f"{found} s")
+    phase = np.stack([_phase(strikes[k], n) for k in range(2)], axis=1)
+    belt_speed = float(np.mean(-velocity[..., 0][stance]))
+    covered = ~np.isnan(phase)
+    info = {"protocol": "recorded", "source": kin.source,
+            "missing": [name for name in COORDINATES if name not in kin.coordinates],
+            "cutoff_hz": cutoff_hz, "vertical_offset_m": offset, "belt_speed_m_s": belt_speed,
+            "strides": strides,
+            "stance_fraction": {side: float(stance[covered[:, k], k].mean())
+                                if covered[:, k].any() else None
+                                for k, side in enumerate(SIDES)}}
+    return replace(trajectory, q=q, belt_speed_m_s=np.full(n, belt_speed), phase=phase,
+                   stance=stance, info=info)
