@@ -8,12 +8,13 @@ Method (kinematics-only inverse dynamics, as with motion capture without force p
    over double support the vertical force passes from the trailing to the leading foot along a
    C2 smoothstep in time (the smooth-transition assumption of Ren, Jones & Howard 2008, J Biomech
    41:2750; when standing, by where the wrench's centre of pressure lies between the feet,
-   `load_shares`), and each foot's horizontal force leans toward the centre of mass, so the
+   `load_shares`), and each foot's fore-aft force leans toward the centre of mass, so the
    leading foot brakes while the trailing foot pushes off (`split_force`).
 3. Each loaded foot's centre of pressure (on the belt plane) and free moment (about the vertical)
    are the least-norm deviation from a prior (CoP travelling heel -> toe through stance, no free
-   moment) that reproduces the required moment exactly; the CoP is then kept inside the foot's
-   sole. What the feet cannot supply is the pelvis residual.
+   moment) that reproduces the required moment exactly — over double support the load share
+   may move too (`SHARE_SD`) — and the CoP is then kept inside the foot's sole. What the feet
+   cannot supply is the pelvis residual.
 4. Joint moments are `mj_inverse`'s generalised forces minus the joint torques of the foot
    wrenches (J^T F, from the joint axes and anchors).
 MuJoCo's own soft-contact forces are not used: along a prescribed trajectory they depend on
@@ -38,6 +39,7 @@ COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
 FREE_MOMENT_SD_NM_PER_KG = 0.005  # spread allowed for the free moment, Nm/kg
 COP_PRIOR_START, COP_PRIOR_END = 0.1, 0.95  # CoP prior along the sole, heel = 0, toe = 1
 STANDING_AFTER_S = 0.4  # double support longer than this is standing
+SHARE_SD = 0.3  # how far moment balance may move a double-support load share
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,18 +136,49 @@ def split_force(force_n: np.ndarray, shares: np.ndarray, cop_prior_m: np.ndarray
                 com_m: np.ndarray) -> np.ndarray:
     """(T, 2, 3) each foot's ground force from the total `force_n` (T, 3).
 
-    Vertically the feet carry `shares` of the total. Horizontally each foot's force first points
-    along the line from its CoP prior (`cop_prior_m` (T, 2, 3)) to the centre of mass `com_m`
-    (T, 3), as an inverted pendulum's does, so that over double support the leading foot brakes
-    while the trailing one pushes off; what that leaves of the total horizontal force is shared
-    like the vertical force. The feet's forces sum to the total.
+    Vertically and laterally the feet carry `shares` of the total. Fore-aft each foot's force
+    first points along the line from its CoP prior (`cop_prior_m` (T, 2, 3)) to the centre of
+    mass `com_m` (T, 3) in the sagittal plane, as an inverted pendulum's does, so that over
+    double support the leading foot brakes while the trailing one pushes off; what that leaves of
+    the total fore-aft force is shared like the vertical force. The feet's forces sum to the
+    total.
     """
     vertical = shares * force_n[:, None, 2]
-    lean = (com_m[:, None, :2] - cop_prior_m[..., :2]) / np.maximum(
-        com_m[:, None, 2:3] - cop_prior_m[..., 2:3], 0.1)
-    horizontal = vertical[..., None] * lean
-    horizontal += shares[..., None] * (force_n[:, None, :2] - horizontal.sum(1, keepdims=True))
-    return np.concatenate([horizontal, vertical[..., None]], -1)
+    lean = (com_m[:, None, 0] - cop_prior_m[..., 0]) / np.maximum(
+        com_m[:, None, 2] - cop_prior_m[..., 2], 0.1)
+    forward = vertical * lean
+    forward += shares * (force_n[:, None, 0] - forward.sum(1, keepdims=True))
+    lateral = shares * force_n[:, None, 1]
+    return np.stack([forward, lateral, vertical], -1)
+
+
+def _cop_system(foot_force: np.ndarray, prior: np.ndarray, loaded: np.ndarray, free_sd: float,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear system A x = moment (about the origin) in the unknowns
+    x = (px_l, py_l, tz_l, px_r, py_r, tz_r): each foot's CoP on the belt and free moment, with
+    the prior x0 and the spread (variance) each unknown may move by (0 for an unloaded foot)."""
+    n = len(foot_force)
+    a = np.zeros((n, 3, 6))
+    for k in range(2):
+        fx, fy, fz = foot_force[:, k].T
+        a[:, 0, 3 * k + 1] = fz
+        a[:, 1, 3 * k + 0] = -fz
+        a[:, 2, 3 * k + 0], a[:, 2, 3 * k + 1], a[:, 2, 3 * k + 2] = fy, -fx, 1.0
+    x0 = np.concatenate([np.concatenate([prior[:, k, :2], np.zeros((n, 1))], 1)
+                         for k in range(2)], 1)
+    spread = (np.repeat(loaded, 3, axis=1)
+              * np.tile([COP_PRIOR_SD_M**2, COP_PRIOR_SD_M**2, free_sd**2], 2))
+    return a, x0, spread
+
+
+def _least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, target: np.ndarray,
+                ) -> np.ndarray:
+    """Per sample, the x nearest x0 (in the metric 1/spread) with A x = target."""
+    gram = np.einsum("tij,tj,tkj->tik", a, spread, a)
+    gram += 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(a.shape[1])
+    misfit = target - np.einsum("tij,tj->ti", a, x0)
+    solved = np.linalg.solve(gram, misfit[..., None])[..., 0]
+    return x0 + spread * np.einsum("tij,ti->tj", a, solved)
 
 
 def stance_progress(stance: np.ndarray) -> np.ndarray:
@@ -204,22 +237,21 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
     prior = heel + along[..., None] * (toe - heel)  # (T, 2, 3)
     shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
-    foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
-
-    # Unknowns x = (px_l, py_l, tz_l, px_r, py_r, tz_r); A x = moment about the origin.
-    a = np.zeros((n, 3, 6))
-    for k in range(2):
-        fx, fy, fz = foot_force[:, k].T
-        a[:, 0, 3 * k + 1] = fz
-        a[:, 1, 3 * k + 0] = -fz
-        a[:, 2, 3 * k + 0], a[:, 2, 3 * k + 1], a[:, 2, 3 * k + 2] = fy, -fx, 1.0
-    x0 = np.concatenate([np.concatenate([prior[:, k, :2], np.zeros((n, 1))], 1)
-                         for k in range(2)], 1)
     free_sd = FREE_MOMENT_SD_NM_PER_KG * built.person_mass_kg()
-    spread = np.tile([COP_PRIOR_SD_M**2, COP_PRIOR_SD_M**2, free_sd**2], 2)
-    gram = np.einsum("tij,j,tkj->tik", a, spread, a) + 1e-9 * np.eye(3)
-    misfit = moment - np.einsum("tij,tj->ti", a, x0)
-    x = x0 + np.einsum("j,tij,ti->tj", spread, a, np.linalg.solve(gram, misfit[..., None])[..., 0])
+    # Over double support the share itself may move (by about SHARE_SD) where that balances the
+    # moment better than the feet's centres of pressure alone can.
+    both = (shares > 0).all(1)
+    foot_force = split_force(force, shares, prior, com)
+    a, x0, spread = _cop_system(foot_force, prior, shares > 0, free_sd)
+    lever = np.cross(prior[:, 0] - prior[:, 1], force)  # moment of a unit share shift
+    a = np.concatenate([a, lever[..., None]], -1)
+    spread = np.concatenate([spread, (both * SHARE_SD**2)[:, None]], 1)
+    shift = _least_norm(a, np.concatenate([x0, np.zeros((n, 1))], 1), spread, moment)[:, -1]
+    shares = shares + np.where(both, np.clip(shift, -shares[:, 0], shares[:, 1]), 0.0)[:, None] \
+        * np.array([1.0, -1.0])
+    foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
+    a, x0, spread = _cop_system(foot_force, prior, shares > 0, free_sd)
+    x = _least_norm(a, x0, spread, moment)
 
     # Keep each CoP inside its sole (heel-toe segment, ± half the foot width).
     cop = np.stack([x[:, 0:2], x[:, 3:5]], 1)

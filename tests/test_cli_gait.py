@@ -85,7 +85,8 @@ def test_forces_only_on_the_stance_foot_and_cop_nan_when_unloaded(run):
     for side in ("l", "r"):
         swing = columns[f"stance_{side}"] == 0
         assert swing.any() and (columns[f"grf_vertical_{side}_bw"][swing] == 0).all()
-        np.testing.assert_array_equal(np.isnan(columns[f"cop_x_{side}_m"]), swing)
+        loaded = columns[f"grf_vertical_{side}_bw"] > 0
+        np.testing.assert_array_equal(np.isnan(columns[f"cop_x_{side}_m"]), ~loaded)
     total = columns["grf_vertical_l_bw"] + columns["grf_vertical_r_bw"]
     assert 0.9 < total.mean() < 1.1  # the feet carry the body weight on average
 
