@@ -44,6 +44,7 @@ ITERATIONS = 12
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
+MIN_CONTACT_LOAD = 0.1  # below this load share a stance foot's contact stops loosening
 EDGE_SD_FACTOR = 2.7  # landing and lift-off targets are softer
 ZMP_SD_M = 0.02
 REFERENCE_STRIDE_FREQUENCY_HZ = 0.93  # the acceleration spreads below hold at this frequency
@@ -389,7 +390,11 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             for j, i in enumerate(target.idx):
                 body.set(q[i])
                 jp, jr = body.foot_jacobians(k)
-                sd = 1.0 if target.in_stance[j] else EDGE_SD_FACTOR
+                # The less load a stance foot carries, the less friction holds it: contact is
+                # tightest in single support and loosens as the load passes to the other foot.
+                load = transfer[i] if k == 1 else 1 - transfer[i]
+                sd = (1 / np.sqrt(max(load, MIN_CONTACT_LOAD)) if target.in_stance[j]
+                      else EDGE_SD_FACTOR)
                 goal = target.origin[j].copy()
                 goal[:2] += td[k]
                 error_p = body.data.xpos[body.foot[k]] - goal
