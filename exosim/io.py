@@ -17,7 +17,8 @@ is one about +x, about +Y one about +z, about +Z one about -y. Hence (`_OPENSIM_
 `pelvis_obliquity` and `pelvis_rotation` (about +Y) → `pelvis_rotation`, same signs (assumed
 from the axes: OpenSim's gait models rotate the pelvis about Z, X, Y in that order; subject01 is
 planar and has neither); `knee_angle_*` (+ extension) → `knee_flexion_*` = -knee_angle;
-`ankle_angle_*` → `ankle_dorsiflexion_*`; hip and lumbar coordinates keep their names and signs.
+`ankle_angle_*` → `ankle_dorsiflexion_*`; `subtalar_angle_*` (+ inversion, gait2392) →
+`subtalar_inversion_*`; hip and lumbar coordinates keep their names and signs.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ COORDINATE_UNITS: dict[str, str] = {
     "pelvis_x": "m", "pelvis_y": "m", "pelvis_z": "m",
     "pelvis_tilt": "rad", "pelvis_obliquity": "rad", "pelvis_rotation": "rad",
     **{f"{joint}_{side}": "rad" for joint in ("hip_flexion", "hip_adduction", "hip_rotation",
-                                              "knee_flexion", "ankle_dorsiflexion")
+                                              "knee_flexion", "ankle_dorsiflexion",
+                                              "subtalar_inversion")
        for side in ("l", "r")},
     "lumbar_extension": "rad", "lumbar_bending": "rad", "lumbar_rotation": "rad",
 }
@@ -57,6 +59,7 @@ _OPENSIM_TO_HUMANOID: dict[str, tuple[str, float]] = {
        for joint in ("hip_flexion", "hip_adduction", "hip_rotation") for side in ("l", "r")},
     **{f"knee_angle_{side}": (f"knee_flexion_{side}", -1.0) for side in ("l", "r")},
     **{f"ankle_angle_{side}": (f"ankle_dorsiflexion_{side}", 1.0) for side in ("l", "r")},
+    **{f"subtalar_angle_{side}": (f"subtalar_inversion_{side}", 1.0) for side in ("l", "r")},
     "lumbar_extension": ("lumbar_extension", 1.0), "lumbar_bending": ("lumbar_bending", 1.0),
     "lumbar_rotation": ("lumbar_rotation", 1.0),
 }

@@ -163,7 +163,7 @@ def _left_cycle(walk, values):
 
 
 def test_vertical_ground_force_has_two_peaks_and_a_valley_in_published_ranges(walks):
-    trajectory, result = walks[1.25]
+    _, result = walks[1.25]
     grf = _left_cycle(walks[1.25], result.grf_bw[:, 0, 2])
     pct = np.linspace(0, 100, len(grf))
     first, second = grf[(pct > 5) & (pct < 30)].max(), grf[(pct > 35) & (pct < 60)].max()

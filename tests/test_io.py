@@ -75,7 +75,7 @@ def to_opensim(time: np.ndarray, motion: dict[str, np.ndarray],
 def test_mot_round_trip_converts_units_and_signs(tmp_path: Path, in_degrees: bool) -> None:
     time, motion = humanoid_motion()
     columns = to_opensim(time, motion, in_degrees)
-    columns["subtalar_angle_r"] = np.full_like(time, 7.0)
+    columns["mtp_angle_r"] = np.full_like(time, 7.0)  # no humanoid coordinate: kept as extra
     path = write_mot(tmp_path / "walk.mot", columns, in_degrees)
 
     kin = read_kinematics(path)
@@ -85,7 +85,7 @@ def test_mot_round_trip_converts_units_and_signs(tmp_path: Path, in_degrees: boo
     for name, expected in motion.items():
         np.testing.assert_allclose(kin.coordinates[name], expected, atol=1e-10, err_msg=name)
     assert (kin.coordinates["knee_flexion_r"] > 0).all()  # OpenSim knee_angle < 0 = flexion
-    np.testing.assert_allclose(kin.extras["subtalar_angle_r"], 7.0)  # extras unconverted
+    np.testing.assert_allclose(kin.extras["mtp_angle_r"], 7.0)  # extras unconverted
     assert kin.source == str(path)
 
 
