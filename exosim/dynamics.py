@@ -210,19 +210,27 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     feet = [model.body(f"foot_{s}").id for s in SIDES]
     pelvis = model.body("pelvis").id
     root_dof = model.joint("root").dofadr[0]
+    # The hinges are joints 1.. njnt-1 (joint 0 is the free root): contiguous rows, so each
+    # sample costs a few plain copies.
+    assert np.array_equal(hinge_ids, np.arange(1, 1 + len(hinge_ids)))
+    hinges = slice(1, 1 + len(hinge_ids))
     qfrc = np.empty((n, model.nv))
     anchors, axes = np.empty((n, len(hinge_ids), 3)), np.empty((n, len(hinge_ids), 3))
-    foot_pos, foot_mat = np.empty((n, 2, 3)), np.empty((n, 2, 3, 3))
-    pelvis_pos, pelvis_mat = np.empty((n, 3)), np.empty((n, 3, 3))
+    body_pos, body_mat = np.empty((n, model.nbody, 3)), np.empty((n, model.nbody, 9))
     com = np.empty((n, 3))
+    # Views into MjData, fetched once (each attribute access builds a new array object).
+    d_qpos, d_qvel, d_qacc, d_qfrc = data.qpos, data.qvel, data.qacc, data.qfrc_inverse
+    d_anchor, d_axis = data.xanchor[hinges], data.xaxis[hinges]
+    d_pos, d_mat, d_com = data.xpos, data.xmat, data.subtree_com[pelvis]
+    inverse = mujoco.mj_inverse
     for i in range(n):
-        data.qpos[:], data.qvel[:], data.qacc[:] = qpos[i], qvel[i], qacc[i]
-        mujoco.mj_inverse(model, data)
-        qfrc[i] = data.qfrc_inverse
-        anchors[i], axes[i] = data.xanchor[hinge_ids], data.xaxis[hinge_ids]
-        foot_pos[i], foot_mat[i] = data.xpos[feet], data.xmat[feet].reshape(2, 3, 3)
-        pelvis_pos[i], pelvis_mat[i] = data.xpos[pelvis], data.xmat[pelvis].reshape(3, 3)
-        com[i] = data.subtree_com[pelvis]
+        d_qpos[:], d_qvel[:], d_qacc[:] = qpos[i], qvel[i], qacc[i]
+        inverse(model, data)
+        qfrc[i], anchors[i], axes[i] = d_qfrc, d_anchor, d_axis
+        body_pos[i], body_mat[i], com[i] = d_pos, d_mat, d_com
+    foot_pos = body_pos[:, feet]
+    foot_mat = body_mat[:, feet].reshape(n, 2, 3, 3)
+    pelvis_pos, pelvis_mat = body_pos[:, pelvis], body_mat[:, pelvis].reshape(n, 3, 3)
 
     # Total external wrench: force, and moment about the world origin.
     force = qfrc[:, root_dof:root_dof + 3]
