@@ -40,7 +40,8 @@ from exosim.trajectory import INDEX, matrix_to_quaternion, pelvis_angular_motion
 
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
-ITERATIONS = 12
+ITERATIONS = 12  # at most
+CONVERGED_RELATIVE = 1e-3  # stop once an accepted step lowers the cost by less than this
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
@@ -509,8 +510,11 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
         jac_t, r_t, error_t = assemble(trial)
         cost_t = float(r_t @ r_t)
         if cost_t < cost:
+            converged = cost - cost_t < CONVERGED_RELATIVE * cost
             x, jac, r, cost, contact_error = trial, jac_t, r_t, cost_t, error_t
             damping = max(damping / 3, 1e-6)
+            if converged:
+                break
         else:
             damping *= 10
     s, td = unknowns_to_state(x)
