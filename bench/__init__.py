@@ -5,9 +5,10 @@ Each suite is a function `run(quick: bool) -> dict[str, float]` whose keys carry
 measured side by side in the same run, since machines are noisy.
 """
 
-from bench import gait_dynamics, mujoco_step
+from bench import estimation, gait_dynamics, mujoco_step
 
 SUITES = {
     "mujoco_step": mujoco_step.run,
     "gait_dynamics": gait_dynamics.run,
+    "estimation": estimation.run,
 }
