@@ -404,14 +404,16 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
                       source=kin.source)
 
 
-def _write_atomic(path: str | os.PathLike[str], write: Callable[[IO[str]], None]) -> None:
+def _write_atomic(path: str | os.PathLike[str], write: Callable[[IO], None],
+                  binary: bool = False) -> None:
     """Write through a temporary file in the target's folder (created if missing), then
-    `os.replace` it into place."""
+    `os.replace` it into place; `write` receives the open file (text, or bytes if `binary`)."""
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+        mode = {"mode": "wb"} if binary else {"mode": "w", "encoding": "utf-8", "newline": ""}
+        with os.fdopen(fd, **mode) as handle:
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
@@ -482,3 +484,13 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write `text` to `path` atomically, as `write_csv_atomic` does."""
     _write_atomic(path, lambda handle: handle.write(text))
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write `data` to `path` atomically, as `write_csv_atomic` does."""
+    _write_atomic(path, lambda handle: handle.write(data), binary=True)
+
+
+def write_figure_atomic(path: str | os.PathLike[str], figure: Any) -> None:
+    """Save a matplotlib `figure` as PNG to `path` atomically."""
+    _write_atomic(path, lambda handle: figure.savefig(handle, format="png"), binary=True)

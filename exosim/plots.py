@@ -12,10 +12,7 @@ Drawn on a bare `matplotlib.figure.Figure` (Agg, no pyplot state).
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -23,6 +20,7 @@ from matplotlib.patches import Patch
 
 from exosim import reference
 from exosim.dynamics import IDResult
+from exosim.io import write_figure_atomic
 from exosim.strides import DEFAULT_POINTS, mean_sd, normalise, stride_windows
 from exosim.tables import gait_columns
 from exosim.trajectory import Trajectory
@@ -65,22 +63,6 @@ def _adult_and_child_bands(variable: str, speed_star: float,
     if "schwartz2008_children" in by_source:
         out.append((_nearest(by_source["schwartz2008_children"], speed_star), _CHILDREN, 0.15))
     return out
-
-
-def _save_png_atomic(figure: Figure, path: str | os.PathLike[str]) -> None:
-    """Save as PNG through a temporary file in the target's folder, then `os.replace`."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            figure.savefig(handle, format="png")
-        os.chmod(temporary, 0o644)  # mkstemp creates 0o600
-        os.replace(temporary, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
 
 
 def gait_cycle_figure(trajectory: Trajectory, id_result: IDResult,
@@ -130,4 +112,4 @@ def gait_cycle_figure(trajectory: Trajectory, id_result: IDResult,
                     f"(v* {speed_star:.2f}); dotted: toe off")
     figure.legend(list(legend.values()), list(legend), loc="outside lower center", ncol=3,
                   frameon=False)
-    _save_png_atomic(figure, path)
+    write_figure_atomic(path, figure)
