@@ -209,6 +209,26 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def cmd_dataset(args: argparse.Namespace) -> None:
+    """Generates (or reuses) the simulated GMF dataset and its t-SNE subject split."""
+    from training.data import DatasetConfig, generate
+    from training.splits import embedding_figure, study_split
+
+    config = DatasetConfig(n_subjects=args.subjects, n_male=round(args.subjects * 0.6),
+                           seed=args.seed, protocol=args.protocol)
+    dataset = generate(config, args.out, workers=args.workers)
+    split = study_split(dataset, seed=args.seed)
+    embedding_figure(split, args.out / "split.png")
+    rows = [(s.subject.name, s.subject.sex, f"{s.subject.height_m:.3f}",
+             f"{s.subject.mass_kg:.1f}", len(s.time_s),
+             "train" if s.subject.name in split.train_ids else "test")
+            for s in dataset.subjects]
+    print(tabulate(rows, headers=("subject", "sex", "height_m", "mass_kg", "samples", "group"),
+                   tablefmt="github"))
+    print(f"dataset {args.out} (config {dataset.config_hash[:12]}), split plot "
+          f"{args.out / 'split.png'}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="exosim", description="MuJoCo testbed for hip-exoskeleton control.")
@@ -260,6 +280,20 @@ def build_parser() -> argparse.ArgumentParser:
                                "subject01's walk_Setup_ID.xml)")
     recorded.add_argument("--out", type=Path, help="write the gait columns here (CSV)")
     recorded.set_defaults(func=cmd_id)
+
+    dataset = commands.add_parser(
+        "dataset", help="simulate the GMF estimation dataset (study cohort and protocol)",
+        description="Simulated people (the study's cohort) walk the study protocol; encoder hip "
+                    "kinematics and inverse-dynamics hip moments are stored per subject "
+                    "(training.data), regenerated only when the config changes, resumable; "
+                    "plus the t-SNE subject split (training.splits).")
+    dataset.add_argument("--out", type=Path, required=True, help="dataset folder")
+    dataset.add_argument("--subjects", type=int, default=20, help="number of people (>= 2)")
+    dataset.add_argument("--protocol", choices=("study", "short"), default="study",
+                         help="study: 28 speeds x 30 s; short: 3 speeds x 10 s (quick runs)")
+    dataset.add_argument("--seed", type=int, default=0, help="seed of cohort, styles and split")
+    dataset.add_argument("--workers", type=int, help="processes (default: one per core)")
+    dataset.set_defaults(func=cmd_dataset)
 
     bench = commands.add_parser("bench", help="run the benchmarks, write bench.json")
     bench.add_argument("--quick", action="store_true", help="short runs (under a minute)")

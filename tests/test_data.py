@@ -279,3 +279,17 @@ def test_embedding_figure_is_saved_atomically(tmp_path: Path) -> None:
 
 def test_leave_subjects_out_folds_is_reexported() -> None:
     assert splits.leave_subjects_out_folds is windows.leave_subjects_out_folds
+
+
+def test_dataset_command_writes_the_dataset_and_the_split(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "ds"
+    result = subprocess.run([sys.executable, "-m", "exosim", "dataset", "--out", str(out),
+                             "--subjects", "2", "--protocol", "short", "--workers", "1"],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr
+    assert (out / "manifest.json").is_file()
+    assert (out / "split.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "train" in result.stdout and "test" in result.stdout
