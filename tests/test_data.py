@@ -218,8 +218,10 @@ def test_labels_are_smoothed_inverse_dynamics(small: Path, s01_reference) -> Non
     rows = np.round(data.time_s * SMALL.rate_hz).astype(int)
     np.testing.assert_allclose(time_s[rows], data.time_s)
     stored = data.moment_nm_per_kg
+    # The filter passes ~1 % of the power at 10 Hz and less above; Welch leakage of the
+    # low-frequency power floors the measured ratio, hence 10 %.
     assert np.all(_high_frequency_share(stored, SMALL.rate_hz)
-                  < 0.05 * _high_frequency_share(raw[rows], SMALL.rate_hz))
+                  < 0.1 * _high_frequency_share(raw[rows], SMALL.rate_hz))
     b, a = butter(2, SMALL.label_cutoff_hz, fs=SMALL.rate_hz)  # 4th-order zero-lag in all
     interior = (data.time_s > 1.0) & (data.time_s < time_s[-1] - 1.0)  # end padding differs
     np.testing.assert_allclose(stored[interior], filtfilt(b, a, raw, axis=0)[rows][interior],

@@ -78,15 +78,15 @@ def test_forward_dynamics_of_the_moments_reproduces_the_motion(family):
         mujoco.mj_forward(model, data)
         np.testing.assert_allclose(data.qacc, qacc[i], atol=1e-6 * (1 + np.abs(qacc[i]).max()))
 
-    start, steps = 400, 200  # 0.1 s from 0.2 s on, through heel strike
+    start, steps = 400, 100  # 0.05 s from 0.2 s on (open loop: errors grow with the horizon)
     data.qpos[:], data.qvel[:] = qpos[start], qvel[start]
     for i in range(start, start + steps):
         apply(i)
         mujoco.mj_step(model, data)
     end = start + steps
-    assert np.abs(data.qpos[:3] - qpos[end, :3]).max() < 0.002  # m
+    assert np.abs(data.qpos[:3] - qpos[end, :3]).max() < 0.001  # m
     hinge_qpos = [model.joint(j).qposadr[0] for j in HINGE_JOINTS]
-    assert np.abs(data.qpos[hinge_qpos] - qpos[end, hinge_qpos]).max() < np.deg2rad(1.0)
+    assert np.abs(data.qpos[hinge_qpos] - qpos[end, hinge_qpos]).max() < np.deg2rad(0.5)
 
 
 def test_work_of_all_forces_equals_the_change_of_mechanical_energy(walks):
@@ -142,12 +142,8 @@ def test_standing_still_puts_half_the_weight_on_each_foot():
     assert np.abs(result.moment_nm_per_kg).max() < 1e-6  # the symmetric pose needs no moment
 
 
-_RESIDUAL_SHORTFALL = pytest.mark.xfail(strict=True, reason="issue 3 open: the synthesised double "
-                                        "support needs 0.07-0.6 Nm/kg RMS of residual moment")
-
-
-@pytest.mark.parametrize("speed", [0.5, pytest.param(1.25, marks=_RESIDUAL_SHORTFALL),
-                                   pytest.param(1.85, marks=_RESIDUAL_SHORTFALL)])
+@pytest.mark.parametrize("speed", [0.5, 1.25, pytest.param(1.85, marks=pytest.mark.xfail(
+    strict=True, reason="issue 3 open: residual moment about 0.08-0.12 Nm/kg RMS at 1.85 m/s"))])
 def test_pelvis_residuals_are_small(walks, speed):
     _, result = walks[speed]
     force_rms = np.sqrt(np.mean(np.sum(result.residual_force_bw**2, 1)))
@@ -172,8 +168,8 @@ def test_vertical_ground_force_has_two_peaks_and_a_valley_in_published_ranges(wa
     assert 0.6 <= valley <= 0.9
 
 
-@pytest.mark.xfail(strict=True, reason="issue 3 open: hip moment peaks are -1.9 / +1.5 Nm/kg at "
-                                       "1.25 m/s, the flexion peak at 63 % of the cycle")
+@pytest.mark.xfail(strict=True, reason="issue 3 open: at 1.25 m/s the hip extension peak falls at "
+                                       "17-19 % of the cycle (published: within the first 15 %)")
 def test_hip_moment_peaks_have_published_timing_and_size(walks):
     _, result = walks[1.25]
     hip = _left_cycle(walks[1.25], result.moment_nm_per_kg[:, HINGE_JOINTS.index(
