@@ -247,12 +247,15 @@ class CycleFit:
 
     Attributes:
         spline: (N_KNOTS, len(COORDINATES)) B-spline coefficients of every coordinate.
+        correction: (N_KNOTS, len(COORDINATES)) `spline` minus the reference's spline (pelvis
+            translation: the spline itself); a starting point for a neighbouring speed.
         touchdown: (2, 2) horizontal touchdown point of each foot, m.
         cost: final weighted sum of squares.
         max_contact_error_m: largest stance-foot position error from its target, m.
     """
 
     spline: np.ndarray
+    correction: np.ndarray
     touchdown: np.ndarray
     cost: float
     max_contact_error_m: float
@@ -301,10 +304,12 @@ def _transfer(side_phase: np.ndarray, stance: np.ndarray) -> np.ndarray:
 
 
 def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.ndarray,
-              stance_fraction: float, stride_frequency_hz: float, speed_m_s: float) -> CycleFit:
+              stance_fraction: float, stride_frequency_hz: float, speed_m_s: float,
+              start_from: CycleFit | None = None) -> CycleFit:
     """The fitted cycle for `reference` coordinates (N_SAMPLES, len(COORDINATES)) sampled at
     left-leg phases i / N_SAMPLES (pelvis translation ignored) and their second phase
-    derivatives `reference_acc`, see the module docstring."""
+    derivatives `reference_acc`, see the module docstring. `start_from`, a fit at a nearby
+    speed, gives the first guess (its correction added to this reference)."""
     body = _Body(built)
     phase = np.arange(N_SAMPLES) / N_SAMPLES
     side_phase = np.stack([phase, (phase + 0.5) % 1.0])
@@ -330,13 +335,18 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     # Fixed coordinates: least-squares spline of the reference; variables start there too.
     basis = np.zeros((N_SAMPLES, N_KNOTS))
     np.put_along_axis(basis, index, weights, axis=1)
-    spline = np.linalg.lstsq(basis, reference, rcond=None)[0]
-    spline[:, :3] = 0.0
-    spline[:, INDEX["pelvis_z"]] = built.dims.hip_height_m - 0.02
+    reference_spline = np.linalg.lstsq(basis, reference, rcond=None)[0]
+    reference_spline[:, :3] = 0.0
+    spline = reference_spline.copy()
     touchdown = np.zeros((2, 2))
-    for k in range(2):  # start from the reference foot at heel strike
-        first = targets[k].idx[targets[k].in_stance][0]
-        touchdown[k] = pos[first, k, :2] - targets[k].origin[targets[k].in_stance][0, :2]
+    if start_from is None:
+        spline[:, INDEX["pelvis_z"]] = built.dims.hip_height_m - 0.02
+        for k in range(2):  # start from the reference foot at heel strike
+            first = targets[k].idx[targets[k].in_stance][0]
+            touchdown[k] = pos[first, k, :2] - targets[k].origin[targets[k].in_stance][0, :2]
+    else:
+        spline += start_from.correction
+        touchdown[:] = start_from.touchdown
     n_unknowns = N_KNOTS * n_var + 4
     var_of = {name: i for i, name in enumerate(_VARIABLES)}
     knee = [var_of[f"knee_flexion_{s}"] for s in SIDES]
@@ -518,4 +528,5 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
         else:
             damping *= 10
     s, td = unknowns_to_state(x)
-    return CycleFit(spline=s, touchdown=td, cost=cost, max_contact_error_m=contact_error)
+    return CycleFit(spline=s, correction=s - reference_spline, touchdown=td, cost=cost,
+                    max_contact_error_m=contact_error)

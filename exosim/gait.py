@@ -103,6 +103,7 @@ class GaitCycle:
             `exosim.cycle_fit.N_KNOTS` knots.
         hip_gain: the scale applied to the hip flexion excursion (step 2 above).
         max_contact_error_m: largest distance of a stance foot from its rolling target, m.
+        fit: the fit it came from (a starting point for a neighbouring speed).
     """
 
     speed_m_s: float
@@ -111,6 +112,7 @@ class GaitCycle:
     spline: np.ndarray
     hip_gain: float
     max_contact_error_m: float
+    fit: cycle_fit.CycleFit
 
     def evaluate(self, phase: np.ndarray, derivative: int = 0) -> np.ndarray:
         """(T, len(COORDINATES)) coordinates (or phase derivatives) at left-leg `phase` (T,)."""
@@ -172,8 +174,10 @@ def _sweep_ratio(body, reference: np.ndarray, stance_fraction: float, belt_step_
     return float(np.mean(ratios))
 
 
-def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle) -> GaitCycle:
-    """The steady gait cycle of `built.subject` at `speed_m_s` with `style` (see module doc)."""
+def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
+                     start_from: GaitCycle | None = None) -> GaitCycle:
+    """The steady gait cycle of `built.subject` at `speed_m_s` with `style` (see module doc);
+    `start_from`, a cycle at a nearby speed, speeds up the fit."""
     leg_length = built.dims.hip_height_m
     speed_star = reference.dimensionless_speed(speed_m_s, leg_length)
     timing = reference.spatiotemporal(speed_star)
@@ -189,10 +193,10 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle) -
     coefficients = reference_coefficients(style, speed_star, gain)
     fit = cycle_fit.fit_cycle(built, fourier.evaluate(coefficients, phase),
                               fourier.evaluate(coefficients, phase, 2), stance, frequency,
-                              speed_m_s)
+                              speed_m_s, start_from.fit if start_from is not None else None)
     return GaitCycle(speed_m_s=speed_m_s, stride_frequency_hz=frequency, stance_fraction=stance,
                      spline=fit.spline, hip_gain=gain,
-                     max_contact_error_m=fit.max_contact_error_m)
+                     max_contact_error_m=fit.max_contact_error_m, fit=fit)
 
 
 def standing_pose(built: HumanoidModel) -> np.ndarray:
@@ -270,8 +274,10 @@ def gait_family(subject: Subject, speeds_m_s: tuple[float, ...],
     """The subject's cycles at `speeds_m_s` (ascending, each in [0.5, 1.85] m/s)."""
     style = GaitStyle.sample(subject.seed) if style is None else style
     built = build(subject, exo=None, scene="none")
-    cycles = tuple(synthesize_cycle(built, v, style) for v in sorted(speeds_m_s))
-    return GaitFamily(cycles=cycles, standing=standing_pose(built))
+    cycles: list[GaitCycle] = []
+    for v in sorted(speeds_m_s):  # each fit starts from the previous speed's
+        cycles.append(synthesize_cycle(built, v, style, cycles[-1] if cycles else None))
+    return GaitFamily(cycles=tuple(cycles), standing=standing_pose(built))
 
 
 def _family_speed(speed: np.ndarray, dspeed: np.ndarray, ddspeed: np.ndarray, slowest: float,
