@@ -5,10 +5,13 @@ Each suite is a function `run(quick: bool) -> dict[str, float]` whose keys carry
 measured side by side in the same run, since machines are noisy.
 """
 
-from bench import estimation, gait_dynamics, mujoco_step
+from bench import controller, envs, estimation, gait_dynamics, mujoco_step, recording
 
 SUITES = {
     "mujoco_step": mujoco_step.run,
     "gait_dynamics": gait_dynamics.run,
     "estimation": estimation.run,
+    "controller": controller.run,
+    "recording": recording.run,
+    "envs": envs.run,
 }

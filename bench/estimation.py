@@ -10,9 +10,9 @@ import numpy as np
 import torch
 
 from controllers.gru_numpy import GRUEstimator
-from controllers.weights import load_weights
+from controllers.weights import Weights, load_weights
 from training.export import export
-from training.train import TrainConfig, train
+from training.train import TrainConfig, TrainResult, train
 from training.windows import Recording, split_time_blocks
 
 _RATE_HZ = 100.0
@@ -28,6 +28,26 @@ def _recordings(n_subjects: int, seconds: float) -> list[Recording]:
             for i in range(n_subjects)]
 
 
+def train_quick(quick: bool) -> TrainResult:
+    """A GRU GMF model trained for two epochs on random signals, one CPU thread (the caller sets
+    torch's threads): real weights of the real shapes, for timing."""
+    split = split_time_blocks(_recordings(3, 60.0 if quick else 300.0), block_s=10.0)
+    config = TrainConfig(estimator="gru", method="gmf", epochs=2, batch_size=256,
+                         max_windows=8192 if quick else 65536, max_val_windows=512,
+                         patience=0, num_threads=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an untrained generator is reported as collapsed
+        return train(config, *split)
+
+
+def exported(result: TrainResult) -> Weights:
+    """`result`'s weights through a weights file, as a controller loads them."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "gmf.safetensors"
+        export(result, path)
+        return load_weights(path, expected_rate_hz=_RATE_HZ)
+
+
 def _tick_us(estimator: GRUEstimator, ticks: int) -> float:
     sample = np.random.default_rng(1).standard_normal((ticks, 6))
     estimator.reset()
@@ -41,17 +61,8 @@ def run(quick: bool) -> dict[str, float]:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        split = split_time_blocks(_recordings(3, 60.0 if quick else 300.0), block_s=10.0)
-        config = TrainConfig(estimator="gru", method="gmf", epochs=2, batch_size=256,
-                             max_windows=8192 if quick else 65536, max_val_windows=512,
-                             patience=0, num_threads=1)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # an untrained generator is reported as collapsed
-            result = train(config, *split)
-        with tempfile.TemporaryDirectory() as folder:
-            path = Path(folder) / "gmf.safetensors"
-            export(result, path)
-            weights = load_weights(path, expected_rate_hz=_RATE_HZ)
+        result = train_quick(quick)
+        weights = exported(result)
         ticks = 2000 if quick else 20000
         return {
             "train_windows_per_s": result.windows_per_s,

@@ -89,10 +89,10 @@ class AssistController(GuardedController):
         self._mid_level = MidLevel(self.params, dt)
 
     def torque(self, sample: EncoderSample) -> np.ndarray:
-        moment = np.asarray(self.estimate(sample), dtype=float)
-        moment = np.clip(np.where(np.isfinite(moment), moment, 0.0),
-                         -MOMENT_LIMIT_NM_PER_KG, MOMENT_LIMIT_NM_PER_KG)
-        return self._mid_level.step(moment * self.subject.mass_kg)
+        mass, limit = self.subject.mass_kg, MOMENT_LIMIT_NM_PER_KG
+        moment = np.asarray(self.estimate(sample), dtype=float).tolist()
+        return self._mid_level.step([min(max(m, -limit), limit) * mass if math.isfinite(m)
+                                     else 0.0 for m in moment])
 
     @abstractmethod
     def estimate(self, sample: EncoderSample) -> np.ndarray:

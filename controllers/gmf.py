@@ -1,24 +1,27 @@
 """The study's controller with the GMF high level: M_hat = D(E(X), q) from encoder angles.
 
-Per tick: encoder angles -> `exosim.sensors.Differentiator` (the same causal low-pass and backward
-differences as the training data) -> (angle, velocity, acceleration) of both hips -> the numpy
-GRU estimator (left input and mirrored right input as a batch of two) -> decoder with the
-wearer's q = [mass, height] -> hip moment (left, right), Nm/kg -> `AssistController`'s mid level.
+Per tick: encoder angles -> `controllers.filters.ScalarDifferentiator` (the same causal low-pass
+and backward differences as the training data's `exosim.sensors.differentiate`) -> (angle,
+velocity, acceleration) of both hips -> the numpy GRU estimator (left input and mirrored right
+input as a batch of two) -> decoder with the wearer's q = [mass, height], as the exact linear
+pieces `Decoder.for_body` finds at reset -> hip moment (left, right), Nm/kg ->
+`AssistController`'s mid level.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from controllers.base import AssistController
+from controllers.filters import ScalarDifferentiator
 from controllers.gru_numpy import Decoder, GRUEstimator
 from controllers.midlevel import AssistanceParams
 from controllers.weights import check_body_parameters, check_rate, load_weights
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
-from exosim.sensors import Differentiator
 from exosim.subject import Subject
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "weights" / "gmf_gru.safetensors"
@@ -50,14 +53,16 @@ class GMFController(AssistController):
         super().reset(subject, dt)
         check_rate(self.weights, 1.0 / dt)
         check_body_parameters(self.weights, subject.mass_kg, subject.height_m)
-        self._q = np.array(subject.body_parameters)  # (2,) [mass kg, height m]
-        self._differentiator = Differentiator(1.0 / dt)
+        self._decode = self._decoder.for_body(subject.body_parameters)  # q = [mass kg, height m]
+        self._differentiator = ScalarDifferentiator(1.0 / dt)
         self._estimator.reset()
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:
         """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
-        velocity, acceleration = self._differentiator.step(sample.hip_angle_rad)
-        kinematics = np.concatenate([self._differentiator.angle, velocity, acceleration])  # (6,)
-        if not np.all(np.isfinite(kinematics)):
+        velocity, acceleration = self._differentiator.step(
+            np.asarray(sample.hip_angle_rad, dtype=float).tolist())
+        kinematics = [*self._differentiator.angle, *velocity, *acceleration]  # `CHANNELS` order
+        if not all(map(math.isfinite, kinematics)):
             return np.full(2, np.nan)
-        return self._decoder.decode(self._estimator.tick(kinematics), self._q)
+        left, right = self._estimator.tick(kinematics).tolist()
+        return np.array([self._decode(left), self._decode(right)])

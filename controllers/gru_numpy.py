@@ -32,15 +32,18 @@ and 125 µs with gmf_invertible ones (its decoder runs the conditioner twice): t
 
 from __future__ import annotations
 
+import bisect
+import math
+from dataclasses import dataclass
+from itertools import pairwise
+
 import numpy as np
 
 from controllers.weights import MIRROR, Weights
 
 MODES = ("exact", "streaming")
-
-
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
+N_INPUTS = 6
+"""Estimator inputs per leg (`controllers.weights.CHANNELS`)."""
 
 
 def _leaky_relu(x: np.ndarray, slope: float) -> np.ndarray:
@@ -68,12 +71,77 @@ def _mlp(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray, slope: floa
     return x
 
 
+def _fused_weights(weights: Weights, legs: tuple[np.ndarray, ...]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The GRU of several legs as one product: W with [x, h_1 .. h_L, 1] W =
+    [a_r / 2 | a_z / 2 | a_nx | a_nh / 2] (each block L·H wide, leg by leg) for raw inputs x,
+    leg l reading x[legs[l]] (the input normalisation folded in); halved where a sigmoid is taken
+    as (1 + tanh(a / 2)) / 2 or multiplies one. And the head V (L·H + 1, L) with
+    [h_1 .. h_L, 1] V = the legs' outputs."""
+    t = {k: v.astype(np.float64) for k, v in weights.tensors.items()}
+    w_ih = t["estimator.body.gru.weight_ih_l0"].T  # (6, 3H), gates r, z, n
+    w_hh = t["estimator.body.gru.weight_hh_l0"].T  # (H, 3H)
+    b_ih, b_hh = t["estimator.body.gru.bias_ih_l0"], t["estimator.body.gru.bias_hh_l0"]
+    w_x = w_ih / weights.x_sd[:, None]  # W_ih (x - mean) / sd = w_x x + b_x
+    b_x = b_ih - (weights.x_mean / weights.x_sd) @ w_ih
+    n, n_legs = w_hh.shape[0], len(legs)
+    # Per gate block: (input weights, state weights, bias), each with the gate's H columns.
+    blocks = [(0.5 * w_x[:, :n], 0.5 * w_hh[:, :n], 0.5 * (b_x[:n] + b_hh[:n])),
+              (0.5 * w_x[:, n:2 * n], 0.5 * w_hh[:, n:2 * n], 0.5 * (b_x[n:2 * n] + b_hh[n:2 * n])),
+              (w_x[:, 2 * n:], np.zeros((n, n)), b_x[2 * n:]),
+              (np.zeros((N_INPUTS, n)), 0.5 * w_hh[:, 2 * n:], 0.5 * b_hh[2 * n:])]
+    fused = np.zeros((N_INPUTS + n_legs * n + 1, 4 * n_legs * n))
+    head = np.zeros((n_legs * n + 1, n_legs))
+    for leg, channels in enumerate(legs):
+        h_rows = slice(N_INPUTS + leg * n, N_INPUTS + (leg + 1) * n)
+        for block, (w_in, w_state, bias) in enumerate(blocks):
+            columns = slice((block * n_legs + leg) * n, (block * n_legs + leg + 1) * n)
+            fused[channels, columns] = w_in  # x[channels] is the leg's input
+            fused[h_rows, columns] = w_state
+            fused[-1, columns] = bias
+        head[h_rows.start - N_INPUTS:h_rows.stop - N_INPUTS, leg] = t["estimator.head.weight"][0]
+        head[-1, leg] = t["estimator.head.bias"][0]
+    return fused, head
+
+
+class _Rows:
+    """Rows [x, h, 1] (rows, 6 + n + 1) that the fused product reads, the gates (rows, 4n) it
+    writes, and views of their blocks (n = legs · H); one GRU step updates h in place."""
+
+    def __init__(self, rows: int, n: int) -> None:
+        self.rows = np.zeros((rows, N_INPUTS + n + 1))
+        self.rows[:, -1] = 1.0
+        self.x, self.h = self.rows[:, :N_INPUTS], self.rows[:, N_INPUTS:N_INPUTS + n]
+        self.h_one = self.rows[:, N_INPUTS:]  # [h, 1]: the head reads it
+        self.gates = np.empty((rows, 4 * n))
+        self._rz, self._r, self._z = (self.gates[:, :2 * n], self.gates[:, :n],
+                                      self.gates[:, n:2 * n])
+        self._n_x, self._n_h = self.gates[:, 2 * n:3 * n], self.gates[:, 3 * n:]
+
+    def step(self, fused: np.ndarray) -> None:
+        """h <- (1 − z) ⊙ n + z ⊙ h, from the gates of the current rows (`_fused_weights`)."""
+        np.matmul(self.rows, fused, out=self.gates)
+        np.tanh(self._rz, out=self._rz)
+        self._rz += 1.0  # 2r, 2z
+        self._n_h *= self._r  # r ⊙ (W_hn h + b_hn)
+        self._n_h += self._n_x
+        np.tanh(self._n_h, out=self._n_h)  # n
+        self.h -= self._n_h
+        self.h *= self._z
+        self.h *= 0.5  # z ⊙ (h − n)
+        self.h += self._n_h
+
+
 class GRUEstimator:
     """E(X) of a GRU weights file: raw kinematics in, the estimator's output (GMF, or M for b1).
 
     Args:
         weights: a GRU weights file.
         mode: "exact" or "streaming" (see the module docstring).
+
+    A tick is one matrix product for every hidden state (both legs, all slots: the right leg's
+    mirroring and the input normalisation live in the weights) and a few in-place element-wise
+    operations on preallocated rows (`_Rows`).
     """
 
     def __init__(self, weights: Weights, mode: str = "exact") -> None:
@@ -85,55 +153,40 @@ class GRUEstimator:
                              "gmf and gmf_invertible")
         if mode not in MODES:
             raise ValueError(f"mode {mode!r} is not one of {MODES}")
-        t = {k: v.astype(np.float64) for k, v in weights.tensors.items()}
         self.mode = mode
         self.window = weights.window
-        self.hidden = t["estimator.body.gru.weight_hh_l0"].shape[1]
-        self._w_ih = t["estimator.body.gru.weight_ih_l0"].T  # (6, 3H)
-        self._w_hh = t["estimator.body.gru.weight_hh_l0"].T  # (H, 3H)
-        self._b_ih = t["estimator.body.gru.bias_ih_l0"]  # (3H,)
-        self._b_hh = t["estimator.body.gru.bias_hh_l0"]  # (3H,)
-        self._w_out = t["estimator.head.weight"][0]  # (H,)
-        self._b_out = float(t["estimator.head.bias"][0])
-        self._x_mean, self._x_sd = weights.x_mean, weights.x_sd
+        self.hidden = weights.tensors["estimator.body.gru.weight_hh_l0"].shape[1]
+        self._one_leg = _fused_weights(weights, (np.arange(N_INPUTS),))
+        self._two_legs = _fused_weights(weights, (np.arange(N_INPUTS), MIRROR))
+        self._state = _Rows(self.window if mode == "exact" else 1, 2 * self.hidden)
         self.reset()
 
     def reset(self) -> None:
         """Back to h = 0 (every slot)."""
-        slots = self.window if self.mode == "exact" else 1
-        self._h = np.zeros((slots, 2, self.hidden))  # (slot, leg, H)
+        self._state.h[:] = 0.0
         self._tick = 0
-
-    def _step(self, h: np.ndarray, gates_x: np.ndarray) -> np.ndarray:
-        """One GRU step; h (..., H), gates_x = W_ih x + b_ih (..., 3H), broadcast together."""
-        n = self.hidden
-        gates_h = h @ self._w_hh + self._b_hh  # (..., 3H)
-        r = _sigmoid(gates_x[..., :n] + gates_h[..., :n])
-        z = _sigmoid(gates_x[..., n:2 * n] + gates_h[..., n:2 * n])
-        candidate = np.tanh(gates_x[..., 2 * n:] + r * gates_h[..., 2 * n:])
-        return (1.0 - z) * candidate + z * h
-
-    def _normalise(self, x: np.ndarray) -> np.ndarray:
-        return (x - self._x_mean) / self._x_sd
 
     def tick(self, kinematics: np.ndarray) -> np.ndarray:
         """Output (left, right) after this tick's raw kinematics (6,), `CHANNELS` order."""
-        legs = self._normalise(np.stack([kinematics, kinematics[MIRROR]]))  # (2, 6)
-        self._h = self._step(self._h, legs @ self._w_ih + self._b_ih)  # (slot, 2, H)
-        slot = self._tick % len(self._h)
-        out = self._h[slot] @ self._w_out + self._b_out  # (2,)
+        state = self._state
+        fused, head = self._two_legs
+        state.x[:] = kinematics
+        state.step(fused)
+        slot = self._tick % len(state.rows)
+        out = state.h_one[slot] @ head  # (2,)
         if self.mode == "exact":
-            self._h[slot] = 0.0  # restarts: has seen `window` samples at tick + window
+            state.h[slot] = 0.0  # restarts: has seen `window` samples at tick + window
         self._tick += 1
         return out
 
     def windowed(self, x: np.ndarray) -> np.ndarray:
         """Output (batch,) for raw windows x (batch, time, 6), each from h = 0, as in training."""
-        gates_x = self._normalise(x) @ self._w_ih + self._b_ih  # (batch, time, 3H)
-        h = np.zeros((len(x), self.hidden))
+        fused, head = self._one_leg
+        state = _Rows(len(x), self.hidden)
         for t in range(x.shape[1]):
-            h = self._step(h, gates_x[:, t])
-        return h @ self._w_out + self._b_out
+            state.x[:] = x[:, t]
+            state.step(fused)
+        return (state.h_one @ head)[:, 0]
 
 
 def streaming_deviation(weights: Weights, kinematics: np.ndarray) -> float:
@@ -144,10 +197,71 @@ def streaming_deviation(weights: Weights, kinematics: np.ndarray) -> float:
                default=0.0)
 
 
+@dataclass(frozen=True)
+class PiecewiseLinear:
+    """y = slopes[i] · x + intercepts[i] on piece i; the pieces meet at the increasing `breaks`
+    (piece 0 below breaks[0], the last above breaks[-1])."""
+
+    breaks: tuple[float, ...]
+    slopes: tuple[float, ...]
+    intercepts: tuple[float, ...]
+
+    def __call__(self, x: float) -> float:
+        i = bisect.bisect_right(self.breaks, x)
+        return self.slopes[i] * x + self.intercepts[i]
+
+
+_Affine = tuple[np.ndarray, np.ndarray]
+"""(A (m, k), c (k,)): v -> v A + c."""
+
+
+def _inside(low: float, high: float) -> float:
+    """A point strictly inside (low, high); either end may be infinite."""
+    if math.isinf(low) and math.isinf(high):
+        return 0.0
+    if math.isinf(low):
+        return high - 1.0
+    return low + 1.0 if math.isinf(high) else 0.5 * (low + high)
+
+
+def piecewise_linear(chain: list[_Affine | np.ndarray]) -> PiecewiseLinear:
+    """The pieces of x -> chain(x) for a scalar x, where `chain` applies affine maps (A, c) and
+    leaky rectifiers (an array of negative-side slopes s: v -> v if v >= 0 else s v) in turn and
+    ends with one output. Exact: on each piece every rectifier input keeps its sign, so the map
+    is affine there; the breaks are the rectifier inputs' zero crossings, found layer by layer.
+    """
+    pieces = [(-math.inf, math.inf, np.ones(1), np.zeros(1))]  # (low, high, alpha, beta)
+    for op in chain:
+        if isinstance(op, tuple):
+            a, c = op
+            pieces = [(low, high, alpha @ a, beta @ a + c) for low, high, alpha, beta in pieces]
+            continue
+        split = []
+        for low, high, alpha, beta in pieces:  # the values are alpha x + beta on (low, high)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                roots = -beta / alpha
+            edges = [low, *np.unique(roots[(roots > low) & (roots < high)]).tolist(), high]
+            for left, right in pairwise(edges):
+                factor = np.where(alpha * _inside(left, right) + beta >= 0, 1.0, op)
+                split.append((left, right, factor * alpha, factor * beta))
+        pieces = split
+    if pieces[0][2].shape != (1,):
+        raise ValueError(f"the chain ends with {pieces[0][2].shape[0]} outputs, not 1")
+    return PiecewiseLinear(breaks=tuple(low for low, *_ in pieces[1:]),
+                           slopes=tuple(float(alpha[0]) for *_, alpha, _ in pieces),
+                           intercepts=tuple(float(beta[0]) for *_, beta in pieces))
+
+
 class Decoder:
     """M = D(estimator output, q) of a weights file: identity (b1), the decoder MLP (gmf) or the
     exact inverse of the conditional monotone flow (gmf_invertible); LeakyReLU slope from the
-    header (torch's 0.01)."""
+    header (torch's 0.01).
+
+    For one wearer q is fixed and every decoder is a continuous piecewise-linear function of the
+    scalar estimator output (LeakyReLU layers, the flow's leaky stages): `for_body` finds its
+    pieces once, and the control loop evaluates one piece per leg (a bisection and a
+    multiply-add) instead of the network.
+    """
 
     def __init__(self, weights: Weights) -> None:
         if weights.method not in ("b1", "gmf", "gmf_invertible"):
@@ -185,6 +299,34 @@ class Decoder:
             y = np.where(y >= 0, y, y / c[:, k])
             y = (y - b[:, k]) / a[:, k]
         return y
+
+    def _chain(self, q_n: np.ndarray) -> list[_Affine | np.ndarray]:
+        """`decode` at normalised q (2,) as a `piecewise_linear` chain on the scalar value."""
+        if self.method == "b1":
+            return []
+        if self.method == "gmf":
+            (first, bias), *rest = self._layers
+            chain = [(first[:1], q_n @ first[1:] + bias)]
+            for w, b in rest:
+                chain += [np.full(len(chain[-1][1]), self._slope), (w, b)]
+            return chain
+        forward, inverse = (self._stages(np.zeros((1, 2))), self._stages(q_n[None]))
+        a, b, c = (stage[0] for stage in forward)
+        chain = []
+        for k in range(self._n_stages):
+            chain += [(a[k:k + 1, None], b[k:k + 1]), c[k:k + 1]]
+        chain.append((a[-1:, None], b[-1:]))
+        a, b, c = (stage[0] for stage in inverse)
+        chain.append((1.0 / a[-1:, None], -b[-1:] / a[-1:]))
+        for k in reversed(range(self._n_stages)):
+            chain += [1.0 / c[k:k + 1], (1.0 / a[k:k + 1, None], -b[k:k + 1] / a[k:k + 1])]
+        return chain
+
+    def for_body(self, q: np.ndarray) -> PiecewiseLinear:
+        """M = D(value, q), Nm/kg, for one wearer's raw q = [mass kg, height m], as exact
+        pieces."""
+        q_n = (np.asarray(q, float) - self._q_mean) / self._q_sd
+        return piecewise_linear(self._chain(q_n))
 
     def decode(self, value: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Moment (n,), Nm/kg, of estimator outputs (n,) and raw q = [mass kg, height m],

@@ -1,18 +1,21 @@
 """The mid level of the study's controller: tau(t) = lowpass(k · M_hat(t − delta)).
 
 `M_hat` is the high level's hip moment estimate in Nm (the per-kg estimate times body mass); the
-low-pass is a 2nd-order Butterworth (`exosim.sensors.LowPass`), so the DC gain is k. Defaults are
+low-pass is a 2nd-order Butterworth (`controllers.filters.ScalarLowPass`, the float twin of
+`exosim.sensors.LowPass`), so the DC gain is k. Both stages work on Python floats: on two joints
+numpy's per-call overhead would cost more than the arithmetic. Defaults are
 the study's k = 0.15 and delta = 0.3 s (found by trial on people); the 6 Hz cut-off is ours.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from exosim.sensors import LowPass
+from controllers.filters import ScalarLowPass
 
 GAIN_RANGE = (-1.0, 1.0)
 """Allowed k: the exo never gives more than the person's own moment."""
@@ -64,22 +67,26 @@ class DelayLine:
         if ticks < 0:
             raise ValueError(f"ticks = {ticks!r} must be >= 0")
         self.ticks = ticks
-        self._buffer = np.zeros((ticks, n))
-        self._next = 0
+        self._n = n
+        self.reset()
 
     def reset(self) -> None:
         """Empty the line (zeros)."""
-        self._buffer[:] = 0.0
+        self._buffer = [[0.0] * self._n for _ in range(self.ticks)]
         self._next = 0
+
+    def values(self, x: Sequence[float]) -> list[float]:
+        """The n inputs of `ticks` ticks ago, as floats; stores this tick's `x` (n)."""
+        if self.ticks == 0:
+            return [float(v) for v in x]
+        out = self._buffer[self._next]
+        self._buffer[self._next] = [float(v) for v in x]
+        self._next = (self._next + 1) % self.ticks
+        return out
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """The input (n,) of `ticks` ticks ago; stores this tick's `x` (n,)."""
-        if self.ticks == 0:
-            return np.array(x, dtype=float)
-        out = self._buffer[self._next].copy()
-        self._buffer[self._next] = x
-        self._next = (self._next + 1) % self.ticks
-        return out
+        return np.array(self.values(x))
 
 
 class MidLevel:
@@ -94,13 +101,14 @@ class MidLevel:
     def __init__(self, params: AssistanceParams, dt_s: float, n: int = 2) -> None:
         self.params = params
         self._delay = DelayLine(round(params.delay_s / dt_s), n)
-        self._lowpass = LowPass(params.cutoff_hz, 1.0 / dt_s, n)
+        self._lowpass = ScalarLowPass(params.cutoff_hz, 1.0 / dt_s, n)
 
     def reset(self) -> None:
         """Back to rest: no past moments, filter at zero."""
         self._delay.reset()
         self._lowpass.reset()
 
-    def step(self, moment_nm: np.ndarray) -> np.ndarray:
+    def step(self, moment_nm: Sequence[float]) -> np.ndarray:
         """Assistance torque (n,), Nm, from this tick's moment estimate (n,), Nm."""
-        return self._lowpass.step(self.params.gain_k * self._delay.step(moment_nm))
+        k = self.params.gain_k
+        return np.array(self._lowpass.step([k * m for m in self._delay.values(moment_nm)]))

@@ -15,6 +15,7 @@ limit of the previous output.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -105,7 +106,8 @@ class SafetyLayer:
         if math.isfinite(time_s):
             self._last_time_s = time_s
         input_ok = fresh and angles_valid(sample.hip_angle_rad, self.angle_range_rad)
-        if input_ok and all(math.isfinite(c) for c in command):
+        finite = [math.isfinite(c) for c in command]
+        if input_ok and all(finite):
             self._bad_ticks = 0
             self._ramp_step_nm = None
         else:
@@ -118,10 +120,12 @@ class SafetyLayer:
             for j, step in enumerate(self._ramp_step_nm):
                 out[j] -= _clip(out[j], step)
         elif input_ok:
+            peak, max_step = self.peak_torque_nm, self.max_step_nm
             for j, c in enumerate(command):
-                if math.isfinite(c):  # a non-finite entry keeps the last output
-                    change = _clip(_clip(c, self.peak_torque_nm) - out[j], self.max_step_nm)
-                    out[j] = _clip(out[j] + change, self.peak_torque_nm)
+                if finite[j]:  # a non-finite entry keeps the last output
+                    # _clip inlined: this runs every tick
+                    change = min(max(min(max(c, -peak), peak) - out[j], -max_step), max_step)
+                    out[j] = min(max(out[j] + change, -peak), peak)
         return np.array(out)
 
 
@@ -129,7 +133,10 @@ class WalkingDetector:
     """Walking or standing, from the range of (left − right) hip angle over the last `window_s`.
 
     The difference cancels what both hips do together (pelvic tilt, posture) and doubles the
-    antiphase swing of walking. Samples with invalid angles are ignored.
+    antiphase swing of walking. Samples with invalid angles are ignored; the first valid one
+    fills the whole window. The window's largest and smallest values come from two monotonic
+    queues (a sliding-window maximum: O(1) per tick, where a max and min over the window cost
+    about 2 µs).
 
     Args:
         dt_s: control period, s.
@@ -150,22 +157,34 @@ class WalkingDetector:
         self.on_rad = on_rad
         self.off_rad = off_rad
         self.angle_range_rad = angle_range_rad
-        self._window = np.zeros(max(1, round(window_s / dt_s)))
+        self._size = max(1, round(window_s / dt_s))  # samples in the window
         self.reset()
 
     def reset(self) -> None:
         """Standing, empty window."""
         self.walking = False
-        self._next = -1  # the window is filled with the first valid sample
+        self._index = -1  # of the newest sample; the first counts as `_size` samples
+        # (index, difference) of the samples that can still be the window's largest (values
+        # decreasing from the front) and smallest (increasing).
+        self._highs: deque[tuple[int, float]] = deque()
+        self._lows: deque[tuple[int, float]] = deque()
 
     def step(self, angle_rad: np.ndarray) -> bool:
         """True while walking, after this tick's hip angles (left, right), rad."""
         if angles_valid(angle_rad, self.angle_range_rad):
-            difference = angle_rad[0] - angle_rad[1]
-            if self._next < 0:
-                self._window[:] = difference
-            self._next = (self._next + 1) % len(self._window)
-            self._window[self._next] = difference
-            spread = self._window.max() - self._window.min()
-            self.walking = bool(spread > (self.off_rad if self.walking else self.on_rad))
+            left, right = angle_rad
+            difference = float(left - right)
+            self._index += self._size if self._index < 0 else 1
+            highs, lows, index = self._highs, self._lows, self._index
+            while highs and highs[-1][1] <= difference:
+                highs.pop()
+            highs.append((index, difference))
+            while lows and lows[-1][1] >= difference:
+                lows.pop()
+            lows.append((index, difference))
+            for queue in (highs, lows):  # at most one sample leaves the window per tick
+                if queue[0][0] <= index - self._size:
+                    queue.popleft()
+            spread = highs[0][1] - lows[0][1]
+            self.walking = spread > (self.off_rad if self.walking else self.on_rad)
         return self.walking

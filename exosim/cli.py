@@ -229,6 +229,192 @@ def cmd_dataset(args: argparse.Namespace) -> None:
           f"{args.out / 'split.png'}")
 
 
+def cmd_train(args: argparse.Namespace) -> None:
+    """Runs (or resumes) one of the study's experiments: results.json, report.md, plots."""
+    from training.experiments import experiment_config, prepare_dataset, run_experiment
+
+    config = experiment_config(args.experiment, args.repeats, args.quick, args.seed,
+                               tuple(args.methods) if args.methods else None, args.device)
+    dataset = prepare_dataset(args.data, args.quick)
+    results = run_experiment(config, dataset, args.out)
+    rows = [(estimator, method, f"{s['test_rmse_mean']:.4f}",
+             "–" if s["test_rmse_sd"] is None else f"{s['test_rmse_sd']:.4f}",
+             f"{s['val_rmse_mean']:.4f}", f"{s['r_tv']:.3f}",
+             "–" if s["decode_rmse"] is None else f"{s['decode_rmse']:.4f}")
+            for estimator, methods in results["models"].items() for method, s in methods.items()]
+    print(tabulate(rows, headers=("estimator", "method", "test_rmse_nm_per_kg", "sd",
+                                  "val_rmse_nm_per_kg", "r_tv", "decode_rmse_nm_per_kg"),
+                   tablefmt="github"))
+    print(f"wrote {args.out / 'results.json'}, {args.out / 'report.md'} and plots "
+          f"({results['wall_time_s']:.0f} s)")
+
+
+def cmd_estimate(args: argparse.Namespace) -> None:
+    """Hip moments estimated from recorded kinematics by trained weights; RMSE when known."""
+    if args.out.is_dir():
+        raise ValueError(f"--out {args.out} is a folder; give a file name")
+    from exosim.io import read_kinematics
+    from training.estimate import DEFAULT_WEIGHTS, estimate, write_estimate
+
+    result = estimate(read_kinematics(args.kinematics), args.mass, args.height,
+                      args.weights or DEFAULT_WEIGHTS)
+    metrics_path = write_estimate(result, args.out)
+    if result.metrics:
+        print(tabulate([(k, f"{v:.4f}" if isinstance(v, float) else v)
+                        for k, v in result.metrics.items()], headers=("metric", "value"),
+                       tablefmt="github"))
+    print(f"wrote {args.out} ({len(result.time_s)} rows)"
+          + (f" and {metrics_path}" if metrics_path else ""))
+
+
+_RECORD_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
+                   "peak_assist_stance_nm", "peak_assist_swing_nm", "moment_rmse_nm_per_kg",
+                   "support_force_rms_bw")
+
+
+def cmd_record(args: argparse.Namespace) -> None:
+    """Simulates one run and writes it as a Rerun recording (.rrd)."""
+    from exosim.recording import check_path, record
+    from exosim.sim import SimConfig, simulate
+
+    check_path(args.out)
+    config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
+                       seconds=args.seconds, condition=args.condition,
+                       controller=args.controller)
+    print(f"simulating {config.protocol} {config.speed_m_s:g} m/s, {config.condition}"
+          + (f" ({config.controller})" if config.condition == "assist-on" else "") + " ...",
+          file=sys.stderr, flush=True)
+    result = simulate(config, progress=True)
+    path = record(result, args.out)
+    rows = [("status", result.status + (f": {result.error}" if result.error else "")),
+            ("simulated, s", f"{len(result.time_s) / config.control_rate_hz:g}"),
+            *((key, f"{result.metrics[key]:.4g}") for key in _RECORD_METRICS)]
+    print(tabulate(rows, headers=("quantity", "value"), tablefmt="github"))
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {len(result.time_s)} frames); "
+          f"open it with: rerun {path}")
+    if result.status != "ok":
+        raise SystemExit(1)
+
+
+_SIMULATE_OPTIONS = {"gain_k": "--k", "delay_s": "--delta", "kappa_nm": "--kappa"}
+"""Controller parameter -> `exosim simulate` option (`controllers.midlevel.AssistanceParams` for
+gmf and oracle, `controllers.dof.DelayedOutputFeedback` for dof)."""
+_SIMULATE_TAKES = {"gmf": ("gain_k", "delay_s"), "oracle": ("gain_k", "delay_s"),
+                   "dof": ("kappa_nm", "delay_s")}
+
+
+def _simulate_params(args: argparse.Namespace, controller: str) -> tuple[tuple[str, float], ...]:
+    """Controller parameters from --k, --delta and --kappa, checked against the controller."""
+    given = {name: getattr(args, option[2:]) for name, option in _SIMULATE_OPTIONS.items()}
+    for name, value in given.items():
+        if value is not None and name not in _SIMULATE_TAKES.get(controller, ()):
+            raise ValueError(f"{_SIMULATE_OPTIONS[name]} does not apply to --controller "
+                             f"{controller}")
+    return tuple((name, value) for name, value in given.items() if value is not None)
+
+
+def cmd_simulate(args: argparse.Namespace) -> None:
+    """One closed-loop treadmill run: prints the per-run results, writes JSON (and CSV)."""
+    from exosim.io import write_csv_atomic, write_json_atomic
+    from exosim.sim import SimConfig, simulate
+
+    for path in (args.out, args.csv):
+        if path is not None and path.is_dir():
+            raise ValueError(f"{path} is a folder; give a file name")
+    if args.condition != "assist-on" and args.controller is not None:
+        print(f"exosim simulate: warning: --controller is ignored by --condition "
+              f"{args.condition}", file=sys.stderr)
+    controller = args.controller or "gmf"
+    if args.condition == "assist-on" and controller == "gmf":
+        from controllers.gmf import DEFAULT_WEIGHTS
+
+        if not DEFAULT_WEIGHTS.is_file():
+            raise ValueError(f"no trained GMF weights at {DEFAULT_WEIGHTS}; train and export "
+                             f"them first, or use --controller oracle")
+    config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
+                       seconds=args.seconds, condition=args.condition, controller=controller,
+                       controller_params=_simulate_params(args, controller),
+                       adaptation=args.adaptation,
+                       settle_s=args.settle, seed=args.seed)
+    result = simulate(config, progress=True)
+    summary = result.summary()
+    write_json_atomic(args.out, summary)
+    if args.csv is not None:
+        write_csv_atomic(args.csv, result.columns(), float_format="%.9g")
+    label = args.condition + (f" ({controller})" if args.condition == "assist-on" else "")
+    shown = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
+             "total_positive_work_j_per_kg_per_stride", "total_margaria_w_per_kg",
+             "peak_assist_stance_nm", "peak_assist_swing_nm",
+             "exo_positive_work_j_per_stride", "exo_negative_work_j_per_stride",
+             "moment_rmse_nm_per_kg", "tracking_rms_deg", "support_force_rms_bw", "n_strides")
+    rows = [(key, "n/a" if summary["metrics"][key] is None else f"{summary['metrics'][key]:.4g}")
+            for key in shown]
+    print(f"Subject {config.subject.label}, {label}, {args.protocol} at {args.speed:g} m/s: "
+          f"{result.status}{' (' + result.error + ')' if result.error else ''}")
+    print(tabulate(rows, headers=("result", "value"), tablefmt="github"))
+    written = f"{args.out}" + (f" and {args.csv}" if args.csv else "")
+    print(f"{summary['simulated_s']:.1f} s simulated in {result.wall_s:.1f} s wall "
+          f"(after the reference gait); wrote {written}")
+    if result.status != "ok":
+        raise SystemExit(1)
+
+
+def cmd_sweep(args: argparse.Namespace) -> None:
+    """Subject × speed × condition cells on a local pool or Ray: results, summary, plots."""
+    from exosim.executors import make_executor
+    from exosim.sim import CONDITIONS
+    from exosim.sweep import SweepConfig, parse_speeds, resolve_subjects, run_sweep
+    from exosim.sweep_report import COMPARISON_NAMES, STUDY_CHANGES_PCT, SUMMARY_FILE, sweep_arrays
+
+    conditions = tuple(c.strip() for c in args.conditions.split(","))
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        raise ValueError(f"--conditions {args.conditions!r}: {unknown} not in "
+                         f"{', '.join(CONDITIONS)}")
+    config = SweepConfig(subjects=resolve_subjects(args.subjects),
+                         speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
+                         controller=args.controller,
+                         **({} if args.seconds is None else {"seconds": args.seconds}))
+    executor = make_executor(args.executor, workers=args.workers, address=args.address)
+    print(f"sweep of {len(config.cells)} cells ({len(config.subjects)} person(s) x "
+          f"{len(config.speeds_m_s)} speeds x {len(conditions)} conditions, "
+          f"{config.seconds:g} s each) on {args.executor} into {args.out}", file=sys.stderr,
+          flush=True)
+    outcome = run_sweep(config, args.out, executor, record=args.record)
+    rows = [(COMPARISON_NAMES[pair], f"{change:+.1f} %", f"{STUDY_CHANGES_PCT[pair]:+.1f} %")
+            for pair, change in sweep_arrays(outcome).overall_changes_pct().items()
+            if set(pair) <= set(conditions)]
+    statuses = [r.status for r in outcome.results.values()]
+    print(tabulate(rows, headers=("metabolic proxy change", "exosim", "study (people)"),
+                   tablefmt="github"))
+    print(f"{outcome.ran} cell(s) run, {outcome.skipped} already done "
+          f"({statuses.count('ok')} ok, {len(statuses) - statuses.count('ok')} not ok) in "
+          f"{outcome.wall_s:.1f} s; wrote {args.out / 'results.csv'}, results.parquet, "
+          f"{SUMMARY_FILE} and plots")
+
+
+def cmd_env_check(args: argparse.Namespace) -> None:
+    """Checks the Gymnasium and dm_control envs; a controller as the policy vs `simulate`."""
+    from exosim.envs.check import check
+    from exosim.sim import SimConfig
+
+    config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
+                       seconds=args.seconds, condition=args.condition, controller=args.controller,
+                       settle_s=min(SimConfig.settle_s, args.seconds / 3))
+    found = check(config, args.id)
+    warned = found.checker_warnings
+    print(f"check_env({args.id}): " + (f"{len(warned)} warning(s):\n  " + "\n  ".join(warned)
+                                       if warned else "passed, no warnings"))
+    print(f"rgb_array rendering: {found.rendering}")
+    print(f"dm_control: {found.dm_control_steps} steps, every observation within its spec")
+    rows = [(key, f"{found.policy.metrics[key]:.6g}", f"{found.simulated.metrics[key]:.6g}")
+            for key in _RECORD_METRICS]
+    print(tabulate(rows, headers=("metric", f"{args.controller} through the env", "simulate"),
+                   tablefmt="github"))
+    if found.checker_warnings or found.policy.status != "ok":
+        raise SystemExit(1)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="exosim", description="MuJoCo testbed for hip-exoskeleton control.")
@@ -294,6 +480,155 @@ def build_parser() -> argparse.ArgumentParser:
     dataset.add_argument("--seed", type=int, default=0, help="seed of cohort, styles and split")
     dataset.add_argument("--workers", type=int, help="processes (default: one per core)")
     dataset.set_defaults(func=cmd_dataset)
+
+    train = commands.add_parser(
+        "train", help="run the study's experiments (accuracy, generalization) or train the "
+                      "shipped weights (ship)",
+        description="Trains every model of the experiment on the study's t-SNE split, resumes "
+                    "finished runs, writes results.json, report.md and plots "
+                    "(training.experiments, training.report).")
+    train.add_argument("--experiment", choices=("accuracy", "generalization", "ship"),
+                       required=True)
+    train.add_argument("--repeats", type=int,
+                       help="repetitions with seeds seed, seed + 1, ... (default 5; 2 with "
+                            "--quick; 1 for ship)")
+    train.add_argument("--quick", action="store_true",
+                       help="8 people, 3 speeds x 10 s, 8 short epochs: checks the pipeline "
+                            "in about 3 minutes")
+    train.add_argument("--methods", nargs="+", choices=("b1", "b2", "gmf", "gmf_invertible"),
+                       help="methods to train (default: accuracy all four; generalization "
+                            "b1 b2 gmf)")
+    train.add_argument("--data", type=Path,
+                       help="dataset folder (loaded as it is, or generated there); default: "
+                            "generated once in $EXOSIM_CACHE or ~/.cache/exosim")
+    train.add_argument("--seed", type=int, default=0, help="seed of the split and repeat 0")
+    train.add_argument("--device", choices=("cpu", "cuda", "auto"), default="auto")
+    train.add_argument("--out", type=Path, required=True, help="experiment folder")
+    train.set_defaults(func=cmd_train)
+
+    estimate = commands.add_parser(
+        "estimate", help="estimate hip moments from recorded kinematics with trained weights",
+        description="Resamples recorded hip angles (OpenSim .mot/.sto or CSV with time_s, "
+                    "hip_flexion_l_rad, hip_flexion_r_rad) to the weights' rate, "
+                    "differentiates them as the training inputs and runs estimator and decoder "
+                    "(training.estimate); writes time_s and hip_flexion_moment_{l,r}_nm_per_kg_"
+                    "est; with true moment columns in the input, RMSE and correlation too.")
+    estimate.add_argument("--kinematics", type=Path, required=True,
+                          help=".mot/.sto (OpenSim coordinates) or .csv (exosim columns)")
+    estimate.add_argument("--mass", type=float, required=True, help="body mass, kg")
+    estimate.add_argument("--height", type=float, required=True, help="standing height, m")
+    estimate.add_argument("--weights", type=Path,
+                          help="weights file (default: the shipped "
+                               "assets/weights/gmf_gru.safetensors)")
+    estimate.add_argument("--out", type=Path, required=True,
+                          help="CSV to write; metrics go to the same name with .json")
+    estimate.set_defaults(func=cmd_estimate)
+
+    rec = commands.add_parser(
+        "record", help="simulate one run and write a Rerun recording (.rrd)",
+        description="Runs the closed-loop simulation (exosim.sim) and records it for the Rerun "
+                    "viewer (exosim.recording): the humanoid and exo in 3-D, ground forces, "
+                    "encoder angles, estimated and true hip moments, assistance torque, hip "
+                    "power, gait phase and belt speed on the sim_time timeline.")
+    _add_subject_args(rec)
+    rec.add_argument("--speed", type=float, default=1.25,
+                     help=f"belt speed, m/s, in [{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] "
+                          f"(default 1.25); the held speed of start-stop; ignored by study")
+    rec.add_argument("--seconds", type=float, default=20.0,
+                     help="duration of the constant-speed run (and the hold of start-stop), s "
+                          "(default 20)")
+    rec.add_argument("--protocol", choices=PROTOCOLS, default="constant",
+                     help="speed protocol (default constant)")
+    rec.add_argument("--condition", default="assist-on",
+                     help="no-exo, assist-off (exo worn, no torque) or assist-on (default)")
+    rec.add_argument("--controller", default="gmf",
+                     help="registered controller for assist-on: gmf, oracle, dof, phase, zero "
+                          "(default gmf)")
+    rec.add_argument("--out", type=Path, required=True,
+                     help="the .rrd file to write, in an existing folder")
+    rec.set_defaults(func=cmd_record)
+
+    sim = commands.add_parser(
+        "simulate", help="closed-loop treadmill run: the person, the exo, a controller",
+        description="Simulates the subject walking the reference gait on the treadmill in one "
+                    "condition (exosim.sim): prints the per-run results, writes them as JSON "
+                    "(config, status, metrics with units in the names) and optionally the time "
+                    "series as CSV. --seed picks the gait style and seeds the run.")
+    _add_subject_args(sim)
+    sim.add_argument("--condition", choices=("no-exo", "assist-off", "assist-on"),
+                     default="assist-on", help="default assist-on")
+    sim.add_argument("--controller", default=None,
+                     help="assist-on controller: gmf (default), oracle, dof, phase, or any "
+                          "registered name")
+    sim.add_argument("--speed", type=float, default=1.25,
+                     help="belt speed (held speed of start-stop), m/s (default 1.25)")
+    sim.add_argument("--seconds", type=float, default=20.0,
+                     help="duration at --speed, s (default 20)")
+    sim.add_argument("--protocol", choices=("constant", "start-stop"), default="constant")
+    sim.add_argument("--k", type=float, help="gmf/oracle assistance ratio (default 0.15)")
+    sim.add_argument("--delta", type=float,
+                     help="gmf/oracle/dof delay, s (default 0.3 for gmf/oracle, 0.25 for dof)")
+    sim.add_argument("--kappa", type=float, help="dof feedback gain, Nm (default 10)")
+    sim.add_argument("--adaptation", type=float, default=1.0,
+                     help="share of the exo torque the person takes off their hip, 0-1 "
+                          "(default 1)")
+    sim.add_argument("--settle", type=float, default=2.0,
+                     help="initial seconds left out of the metrics (default 2)")
+    sim.add_argument("--out", type=Path, required=True, help="write the JSON results here")
+    sim.add_argument("--csv", type=Path, help="write the time series here")
+    sim.set_defaults(func=cmd_simulate)
+
+    sweep = commands.add_parser(
+        "sweep", help="speed sweep: every subject x speed x condition, local pool or Ray",
+        description="Runs every subject x speed x condition cell (exosim.sweep) on a local "
+                    "process pool (one per core) or as Ray tasks, resumably: DIR/results.csv "
+                    "and .parquet (one row per cell), DIR/summary.md (the metabolic proxy's "
+                    "changes beside the study's) and plots (exosim.sweep_report).")
+    sweep.add_argument("--subjects", default="default",
+                       help="default (1.70 m, 67 kg, male), study (the study's 20 people) or a "
+                            "CSV with columns height_m, mass_kg and optional name, sex, seed")
+    sweep.add_argument("--speeds", default="0.5:1.85:0.05",
+                       help="start:stop:step and/or comma-separated speeds, m/s, in [0.5, 1.85] "
+                            "(default 0.5:1.85:0.05, the study's 28)")
+    sweep.add_argument("--conditions", default="no-exo,assist-off,assist-on",
+                       help="comma-separated subset of no-exo, assist-off, assist-on (default "
+                            "all three)")
+    sweep.add_argument("--controller", default="gmf",
+                       help="assist-on controller: gmf (default, shipped weights), oracle, dof, "
+                            "phase, or any registered name")
+    sweep.add_argument("--seconds", type=float,
+                       help="duration of each cell, s, > 2 (default 20: ~15 strides at "
+                            "1.25 m/s)")
+    sweep.add_argument("--executor", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or Ray tasks (pip install "
+                            "'exosim[ray]')")
+    sweep.add_argument("--address",
+                       help="with --executor ray: a running cluster, auto or HOST:PORT "
+                            "(default: start a local Ray instance of --workers CPUs)")
+    sweep.add_argument("--workers", type=int,
+                       help="processes or local Ray CPUs (default: one per core)")
+    sweep.add_argument("--record", action="store_true",
+                       help="also write each cell's Rerun recording to DIR/recordings/")
+    sweep.add_argument("--out", type=Path, required=True,
+                       help="sweep folder (DIR); a restarted sweep resumes there")
+    sweep.set_defaults(func=cmd_sweep)
+
+    env_check = commands.add_parser(
+        "env-check", help="check the Gymnasium and dm_control envs, run a controller as policy",
+        description="Runs gymnasium's check_env on the env, one dm_control episode against its "
+                    "specs, and a registered controller as the env's policy beside `exosim "
+                    "simulate` of the same run (exosim.envs).")
+    _add_subject_args(env_check)
+    env_check.add_argument("--id", default="exosim/HipExo-v0",
+                           choices=("exosim/HipExo-v0", "exosim/HipExoRandom-v0",
+                                    "exosim/HipExoStartStop-v0"), help="env id to check")
+    env_check.add_argument("--controller", default="oracle", help="registered controller")
+    env_check.add_argument("--condition", default="assist-on",
+                           choices=("no-exo", "assist-off", "assist-on"))
+    env_check.add_argument("--protocol", choices=PROTOCOLS, default="constant")
+    env_check.add_argument("--speed", type=float, default=1.25, help="belt speed, m/s")
+    env_check.add_argument("--seconds", type=float, default=5.0, help="episode length, s")
+    env_check.set_defaults(func=cmd_env_check)
 
     bench = commands.add_parser("bench", help="run the benchmarks, write bench.json")
     bench.add_argument("--quick", action="store_true", help="short runs (under a minute)")

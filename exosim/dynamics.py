@@ -96,6 +96,80 @@ def _id_model(model: mujoco.MjModel) -> mujoco.MjModel:
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class _InversePass:
+    """What MuJoCo computes along a motion (T samples) that the ground wrenches need.
+
+    Attributes:
+        qfrc: (T, nv) generalised forces the motion needs (`mj_inverse`'s qfrc_inverse).
+        body_pos: (T, nbody, 3) body frame origins, world frame, m.
+        body_mat: (T, nbody, 3, 3) body frame orientations (body to world).
+        anchors, axes: (T, J, 3) hinge anchors (m) and unit axes, world frame.
+        com: (T, 3) centre of mass of the pelvis subtree (the person), m.
+    """
+
+    qfrc: np.ndarray
+    body_pos: np.ndarray
+    body_mat: np.ndarray
+    anchors: np.ndarray
+    axes: np.ndarray
+    com: np.ndarray
+
+
+def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
+                  hinges: slice, pelvis: int) -> _InversePass:
+    """`mj_inverse` sample by sample on `model` (constraints disabled), with the frames of the
+    bodies and of the `hinges` (contiguous joint ids).
+
+    Each sample runs only the stages inverse dynamics reads — kinematics, composite inertias,
+    their velocities, passive forces, then recursive Newton-Euler with the accelerations, written
+    straight into the output row (`mj_inverse` also builds and factorises the mass matrix and the
+    bias forces, which a prescribed motion does not use). Armature and passive forces are then
+    applied to all samples at once, qfrc = RNE(q, v, a) + armature · a − passive: what
+    `mj_inverse` gives without constraints (tests/test_dynamics.py checks that the two agree).
+    """
+    if model.ntendon or model.nflex:
+        raise ValueError(f"inverse dynamics needs a model without tendons or flexes (their "
+                         f"armature is not in RNE); this one has {model.ntendon} tendons and "
+                         f"{model.nflex} flexes")
+    n, n_hinges = len(qpos), hinges.stop - hinges.start
+    out = _InversePass(qfrc=np.empty((n, model.nv)), body_pos=np.empty((n, model.nbody, 3)),
+                       body_mat=np.empty((n, model.nbody, 3, 3)),
+                       anchors=np.empty((n, n_hinges, 3)), axes=np.empty((n, n_hinges, 3)),
+                       com=np.empty((n, 3)))
+    passive = np.empty((n, model.nv))
+    data = mujoco.MjData(model)
+    # Views into MjData, fetched once (each attribute access builds a new array object).
+    d_qpos, d_qvel, d_qacc, d_passive = data.qpos, data.qvel, data.qacc, data.qfrc_passive
+    d_pos, d_mat, d_com = data.xpos, data.xmat.reshape(-1, 3, 3), data.subtree_com[pelvis]
+    d_anchor, d_axis = data.xanchor[hinges], data.xaxis[hinges]
+    kinematics, com_pos, com_vel = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel
+    passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
+    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.body_pos, out.body_mat, out.anchors,
+               out.axes, out.com, strict=True)
+    for q, v, a, qfrc, pas, pos, mat, anchor, axis, com in rows:
+        d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
+        kinematics(model, data)
+        com_pos(model, data)
+        com_vel(model, data)
+        passive_forces(model, data)
+        rne(model, data, 1, qfrc)
+        pas[:], pos[:], mat[:], anchor[:], axis[:], com[:] = (d_passive, d_pos, d_mat, d_anchor,
+                                                              d_axis, d_com)
+    out.qfrc[:] += model.dof_armature * qacc - passive
+    return out
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The runs of True in `mask` (T,): start and length of each run, and for each True sample
+    (in order) the fraction of its run elapsed at the sample's centre, (i + 0.5) / length."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    start, length = edges[::2], edges[1::2] - edges[::2]
+    run = np.repeat(np.arange(len(start)), length)
+    elapsed = (np.flatnonzero(mask) - start[run] + 0.5) / length[run]
+    return start, length, elapsed
+
+
 def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_nm: np.ndarray,
                 cop_prior_m: np.ndarray) -> np.ndarray:
     """(T, 2) share of the external force carried by each foot.
@@ -115,20 +189,20 @@ def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_
     along = cop_prior_m[:, 1] - cop_prior_m[:, 0]
     projected = np.clip(np.sum((zmp - cop_prior_m[:, 0]) * along, 1)
                         / np.maximum(np.sum(along**2, 1), 1e-9), 0.0, 1.0)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], both.astype(int), [0]])))
-    for start, end in zip(edges[::2], edges[1::2], strict=True):  # double support [start, end)
-        if (end - start) / rate_hz > STANDING_AFTER_S:
-            shares[start:end, 0] = 1 - projected[start:end]
-            shares[start:end, 1] = projected[start:end]
-            continue
-        # The leading foot is the one whose stance began most recently.
-        began = [start - np.flatnonzero(~stance[:start + 1, k][::-1])[:1] for k in range(2)]
-        began = [b[0] if len(b) else -n for b in began]
-        lead = int(np.argmax(began))
-        u = (np.arange(end - start) + 0.5) / (end - start)
-        rise = u**3 * (10 - 15 * u + 6 * u**2)
-        shares[start:end, lead] = rise
-        shares[start:end, 1 - lead] = 1 - rise
+    start, length, u = _runs(both)  # the double supports, [start, start + length)
+    run = np.repeat(np.arange(len(start)), length)
+    sample = np.flatnonzero(both)
+    # The leading foot is the one whose stance began most recently: its last swing sample (at
+    # or before the double support's start; -n if none) is the later one.
+    last_swing = np.maximum.accumulate(np.where(stance, -n, np.arange(n)[:, None]), axis=0)
+    lead = np.argmax(last_swing[start], axis=1)[run]
+    standing = (length / rate_hz > STANDING_AFTER_S)[run]
+    rise = u**3 * (10 - 15 * u + 6 * u**2)
+    walking, still = sample[~standing], sample[standing]
+    shares[walking, lead[~standing]] = rise[~standing]
+    shares[walking, 1 - lead[~standing]] = 1 - rise[~standing]
+    shares[still, 0] = 1 - projected[still]
+    shares[still, 1] = projected[still]
     return shares
 
 
@@ -174,7 +248,7 @@ def _cop_system(foot_force: np.ndarray, prior: np.ndarray, loaded: np.ndarray, f
 def _least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, target: np.ndarray,
                 ) -> np.ndarray:
     """Per sample, the x nearest x0 (in the metric 1/spread) with A x = target."""
-    gram = np.einsum("tij,tj,tkj->tik", a, spread, a)
+    gram = (a * spread[:, None, :]) @ a.transpose(0, 2, 1)  # A diag(spread) A^T
     gram += 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(a.shape[1])
     misfit = target - np.einsum("tij,tj->ti", a, x0)
     solved = np.linalg.solve(gram, misfit[..., None])[..., 0]
@@ -185,24 +259,13 @@ def stance_progress(stance: np.ndarray) -> np.ndarray:
     """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike)."""
     progress = np.zeros(stance.shape)
     for k in range(2):
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], stance[:, k].astype(int), [0]])))
-        for start, end in zip(edges[::2], edges[1::2], strict=True):
-            progress[start:end, k] = (np.arange(end - start) + 0.5) / (end - start)
+        progress[stance[:, k], k] = _runs(stance[:, k])[2]
     return progress
-
-
-def _cross_matrix(v: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) matrices [v]x with [v]x w = v × w."""
-    zero = np.zeros(len(v))
-    return np.stack([np.stack([zero, -v[:, 2], v[:, 1]], -1),
-                     np.stack([v[:, 2], zero, -v[:, 0]], -1),
-                     np.stack([-v[:, 1], v[:, 0], zero], -1)], -2)
 
 
 def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     """Joint moments, ground reaction forces and pelvis residuals along `trajectory`."""
     model = _id_model(built.model)
-    data = mujoco.MjData(model)
     qpos, qvel, qacc = trajectory.mujoco_state(model)
     n = len(trajectory)
     hinge_ids = np.array([model.joint(j).id for j in HINGE_JOINTS])
@@ -213,24 +276,10 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     # The hinges are joints 1.. njnt-1 (joint 0 is the free root): contiguous rows, so each
     # sample costs a few plain copies.
     assert np.array_equal(hinge_ids, np.arange(1, 1 + len(hinge_ids)))
-    hinges = slice(1, 1 + len(hinge_ids))
-    qfrc = np.empty((n, model.nv))
-    anchors, axes = np.empty((n, len(hinge_ids), 3)), np.empty((n, len(hinge_ids), 3))
-    body_pos, body_mat = np.empty((n, model.nbody, 3)), np.empty((n, model.nbody, 9))
-    com = np.empty((n, 3))
-    # Views into MjData, fetched once (each attribute access builds a new array object).
-    d_qpos, d_qvel, d_qacc, d_qfrc = data.qpos, data.qvel, data.qacc, data.qfrc_inverse
-    d_anchor, d_axis = data.xanchor[hinges], data.xaxis[hinges]
-    d_pos, d_mat, d_com = data.xpos, data.xmat, data.subtree_com[pelvis]
-    inverse = mujoco.mj_inverse
-    for i in range(n):
-        d_qpos[:], d_qvel[:], d_qacc[:] = qpos[i], qvel[i], qacc[i]
-        inverse(model, data)
-        qfrc[i], anchors[i], axes[i] = d_qfrc, d_anchor, d_axis
-        body_pos[i], body_mat[i], com[i] = d_pos, d_mat, d_com
-    foot_pos = body_pos[:, feet]
-    foot_mat = body_mat[:, feet].reshape(n, 2, 3, 3)
-    pelvis_pos, pelvis_mat = body_pos[:, pelvis], body_mat[:, pelvis].reshape(n, 3, 3)
+    found = _inverse_pass(model, qpos, qvel, qacc, slice(1, 1 + len(hinge_ids)), pelvis)
+    qfrc, com = found.qfrc, found.com
+    foot_pos, foot_mat = found.body_pos[:, feet], found.body_mat[:, feet]
+    pelvis_pos, pelvis_mat = found.body_pos[:, pelvis], found.body_mat[:, pelvis]
 
     # Total external wrench: force, and moment about the world origin.
     force = qfrc[:, root_dof:root_dof + 3]
@@ -282,13 +331,14 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     # About the origin, then moved to the pelvis origin: M(o) = M(0) - o × F.
     residual_moment = moment - applied_moment - np.cross(pelvis_pos, residual_force)
 
-    # Joint moments: subtract the foot wrenches' joint torques a·((p - anchor) × F + tz z).
+    # Joint moments: subtract the foot wrenches' joint torques a·((p - anchor) × F + tz z) from
+    # each leg's joints (`foot`: the foot below each of them).
     moments = qfrc[:, hinge_dofs].copy()
-    for k, s in enumerate(SIDES):
-        chain = np.array([j.endswith(f"_{s}") for j in HINGE_JOINTS])
-        lever = cop3[:, k, None, :] - anchors[:, chain]
-        torque = np.cross(lever, foot_force[:, k, None, :]) + free[:, k, None, None] * vertical
-        moments[:, chain] -= np.sum(axes[:, chain] * torque, -1)
+    chain, foot = np.array([(j, k) for j, name in enumerate(HINGE_JOINTS)
+                            for k, s in enumerate(SIDES) if name.endswith(f"_{s}")]).T
+    lever = cop3[:, foot] - found.anchors[:, chain]
+    torque = np.cross(lever, foot_force[:, foot]) + free[:, foot, None] * vertical
+    moments[:, chain] -= np.sum(found.axes[:, chain] * torque, -1)
     velocity = qvel[:, hinge_dofs]
     loaded = shares > 0
     cop3 = np.where(loaded[..., None], cop3, np.nan)

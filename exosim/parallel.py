@@ -11,8 +11,12 @@ import os
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def single_thread_environment() -> dict[str, str]:
+    """The BLAS/OpenMP thread-count variables, each "1" unless this process has its own."""
+    return {name: os.environ.get(name, "1") for name in _THREAD_VARIABLES}
+
+
 def single_threaded_workers() -> multiprocessing.context.BaseContext:
     """A `spawn` context whose children start with one BLAS/OpenMP thread each."""
-    for name in _THREAD_VARIABLES:
-        os.environ.setdefault(name, "1")
+    os.environ.update(single_thread_environment())
     return multiprocessing.get_context("spawn")

@@ -56,6 +56,7 @@ from scipy.signal import butter, filtfilt
 from tqdm import tqdm
 
 from controllers.weights import CHANNELS
+from exosim.cohort import SEX_HEIGHT_DIFFERENCE_M, sample_cohort
 from exosim.dynamics import inverse_dynamics
 from exosim.exo import ExoSpec
 from exosim.gait import reference_gait
@@ -64,7 +65,7 @@ from exosim.model import build
 from exosim.parallel import single_threaded_workers
 from exosim.protocols import SpeedProfile, study
 from exosim.sensors import DERIVATIVE_CUTOFF_HZ, differentiate, encode
-from exosim.subject import BMI_RANGE_KG_PER_M2, HEIGHT_RANGE_M, MASS_RANGE_KG, Subject
+from exosim.subject import HEIGHT_RANGE_M, MASS_RANGE_KG, Subject
 from training.windows import Recording
 
 FORMAT = "exosim-gmf-dataset"
@@ -75,9 +76,6 @@ PROTOCOLS = ("study", "short")
 HIP_JOINTS = ("hip_flexion_l", "hip_flexion_r")
 LABEL_FILTER_ORDER = 4
 """Total order of the zero-lag label filter (2nd order per pass)."""
-SEX_HEIGHT_DIFFERENCE_M = 0.10
-"""Men's mean height minus women's within the cohort, m. Assumed: the population difference
-(~0.13 m) would leave too little within-sex spread in a cohort whose overall SD is 0.07 m."""
 SHORT_SPEEDS_M_S = (0.8, 1.2, 1.6)
 SHORT_HOLD_S, SHORT_RAMP_S = 10.0, 1.0
 _ARRAYS = {"time_s": (1, np.float64), "speed_m_s": (1, np.float64),
@@ -171,44 +169,12 @@ def _processing() -> dict:
             "label_filter_order": LABEL_FILTER_ORDER}
 
 
-def _standardise(values: np.ndarray, mean: float, sd: float) -> np.ndarray:
-    """`values` shifted and scaled to exactly this mean and sample SD (unchanged for one)."""
-    if len(values) < 2:
-        return values - values.mean() + mean
-    return mean + sd * (values - values.mean()) / values.std(ddof=1)
-
-
 def cohort(config: DatasetConfig) -> list[Subject]:
-    """The seeded cohort: ids `S01`, `S02`, ...; sexes shuffled; gait-style seeds distinct.
-
-    Heights: normal within each sex, men `SEX_HEIGHT_DIFFERENCE_M` taller, within-sex SD chosen
-    so that the overall SD is `height_sd_m`. Masses: BMI log-normal and independent of height,
-    mass = BMI × height² (heavier with height, as people are). Both are then shifted and scaled
-    so that the drawn sample has exactly the configured mean and sample SD (a 20-person cohort
-    then matches the study's reported figures, not only in expectation), and clipped to
-    `Subject`'s valid ranges (height, mass, BMI), which can move the figures slightly.
-    """
-    n, rng = config.n_subjects, np.random.default_rng(config.seed)
-    male = rng.permutation(np.arange(n) < config.n_male)
-    share = config.n_male / n
-    within_sd = np.sqrt(config.height_sd_m**2 - share * (1 - share) * SEX_HEIGHT_DIFFERENCE_M**2)
-    offset = np.where(male, 1 - share, -share) * SEX_HEIGHT_DIFFERENCE_M
-    height = config.height_mean_m + offset + within_sd * rng.standard_normal(n)
-    height = np.round(np.clip(_standardise(height, config.height_mean_m, config.height_sd_m),
-                              *HEIGHT_RANGE_M), 4)  # 0.1 mm
-    mass_cv = config.mass_sd_kg / config.mass_mean_kg
-    height_cv = config.height_sd_m / config.height_mean_m
-    bmi_sd = np.sqrt(max(mass_cv**2 - (2 * height_cv) ** 2, 0.05**2))  # of log BMI
-    bmi = config.mass_mean_kg / config.height_mean_m**2 * np.exp(bmi_sd * rng.standard_normal(n))
-    mass = np.round(_standardise(bmi * height**2, config.mass_mean_kg, config.mass_sd_kg), 2)
-    lowest = np.ceil(100 * np.maximum(MASS_RANGE_KG[0], BMI_RANGE_KG_PER_M2[0] * height**2)) / 100
-    highest = np.floor(100 * np.minimum(MASS_RANGE_KG[1], BMI_RANGE_KG_PER_M2[1] * height**2)) / 100
-    mass = np.clip(mass, lowest, highest)  # 10 g steps
-    seeds = rng.choice(2**31, size=n, replace=False)
-    width = max(2, len(str(n)))
-    return [Subject(height_m=float(h), mass_kg=float(m),
-                    sex="male" if is_male else "female", name=f"S{i + 1:0{width}d}", seed=int(s))
-            for i, (h, m, is_male, s) in enumerate(zip(height, mass, male, seeds, strict=True))]
+    """The config's seeded cohort (`exosim.cohort.sample_cohort`)."""
+    return sample_cohort(n_subjects=config.n_subjects, n_male=config.n_male,
+                         height_mean_m=config.height_mean_m, height_sd_m=config.height_sd_m,
+                         mass_mean_kg=config.mass_mean_kg, mass_sd_kg=config.mass_sd_kg,
+                         seed=config.seed)
 
 
 def make_protocol(name: str) -> SpeedProfile:

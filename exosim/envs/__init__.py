@@ -1,0 +1,9 @@
+"""Reinforcement-learning environments over `exosim.sim.Simulation`.
+
+- `exosim.envs.task`: the task (observation, action scaling, reward, termination, episodes),
+  written once and shared.
+- `exosim.envs.hip_exo.HipExoEnv`: the Gymnasium env, registered on `import exosim` as
+  `exosim/HipExo-v0`, `exosim/HipExoRandom-v0` and `exosim/HipExoStartStop-v0`.
+- `exosim.envs.dm_control_env.load()`: the same task as a dm_control `Environment` (dm_env).
+- `exosim.envs.policy.run_controller`: any registered `Controller` run as the policy.
+"""

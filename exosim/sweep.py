@@ -1,0 +1,509 @@
+"""Speed sweeps: every subject × speed × condition cell of one controller, resumable.
+
+A `SweepConfig` expands into cells (`Cell`: one closed-loop run of `exosim.sim.simulate`).
+`run_sweep` runs the cells not yet done on an executor (`exosim.executors`: a local process pool
+or Ray tasks) and writes, in the output folder:
+
+| path | what |
+|---|---|
+| `sweep.json` | the sweep's config; a folder holding another sweep's is refused |
+| `cells/<key>.json` | one finished cell (`CellResult`); `key` hashes the run's config |
+| `results.csv`, `results.parquet` | one row per finished cell, in cell order (`row_columns`) |
+| `recordings/<cell>.rrd` | with `record=True`: each cell's Rerun recording (`exosim.recording`) |
+| `summary.md`, `*.png` | the proxy reductions and plots (`exosim.sweep_report`) |
+
+Every file is written atomically, each cell's by the calling process as soon as the cell
+returns (Ray workers on other machines need no shared file system), and `results.csv` is rebuilt
+after every cell, so a killed sweep loses at most the cells that were running. Restarted with the
+same config it skips the finished cells: status "ok", or "failed" (a physics failure of the
+simulation, which would only repeat); cells that raised (status "error", e.g. a missing weights
+file) run again. Changing the simulation code does not change the keys: use a new folder then.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
+from io import BytesIO
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exosim.control import available_controllers, make_controller
+from exosim.executors import Executor, LocalExecutor
+from exosim.io import write_bytes_atomic, write_json_atomic
+from exosim.protocols import SPEED_RANGE_M_S
+from exosim.sim import CONDITIONS, METRIC_KEYS, SimConfig, SimResult
+from exosim.subject import DEFAULT_SUBJECT, Subject
+
+FORMAT = "exosim-sweep"
+FORMAT_VERSION = 1
+CONFIG_FILE = "sweep.json"
+CELLS_DIR = "cells"
+RECORDINGS_DIR = "recordings"
+NO_CONTROLLER = "none"
+"""The controller column of no-exo and assist-off cells."""
+DEFAULT_SPEEDS = "0.5:1.85:0.05"
+DEFAULT_SECONDS = 20.0
+"""Per cell, s: about 15 strides after the settling time at 1.25 m/s, and the default sweep in
+about a minute on 2 cores (see the README)."""
+CYCLE_BINS = 50
+"""Bins of the gait-cycle mean assistance torque (2 % of the cycle each)."""
+HEADLINE_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
+                    "peak_assist_stance_nm", "peak_assist_swing_nm", "moment_rmse_nm_per_kg",
+                    "support_force_rms_bw", "tracking_rms_deg", "n_strides")
+"""The metrics first in a results row; the other `exosim.sim.METRIC_KEYS` follow."""
+SUBJECT_FILE_COLUMNS = ("name", "height_m", "mass_kg", "sex", "seed")
+"""Columns of a subjects CSV: height_m and mass_kg required; name (default: the row's label),
+sex (default male) and seed (gait style, default 0) optional."""
+_FINISHED = ("ok", "failed")
+_SPEED_DECIMALS = 6  # speeds are rounded to 1 µm/s, so that 0.5 + 3 * 0.05 is 0.65
+
+
+# --- parsing the command's arguments ------------------------------------------------------------
+def parse_speeds(text: str) -> tuple[float, ...]:
+    """Speeds, m/s, from "start:stop:step" (stop included when the steps reach it), a
+    comma-separated list of speeds, or both ("0.5:1.0:0.25,1.6"); each in [0.5, 1.85].
+
+    Raises:
+        ValueError: naming the malformed item, a speed out of range, a step <= 0, a start above
+            the stop or a repeated speed.
+    """
+    low, high = SPEED_RANGE_M_S
+    speeds: list[float] = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        try:
+            numbers = [float(part) for part in parts]
+        except ValueError:
+            numbers = []
+        if len(numbers) not in (1, 3) or not all(math.isfinite(v) for v in numbers):
+            raise ValueError(f"--speeds item {item!r} must be a speed or start:stop:step, in m/s "
+                             f"(e.g. {DEFAULT_SPEEDS})")
+        for value in numbers[:2]:
+            if not low <= value <= high:
+                raise ValueError(f"--speeds item {item!r}: {value:g} m/s is outside the allowed "
+                                 f"range [{low}, {high}] m/s")
+        if len(numbers) == 1:
+            speeds.append(round(numbers[0], _SPEED_DECIMALS))
+            continue
+        start, stop, step = numbers
+        if step <= 0:
+            raise ValueError(f"--speeds item {item!r}: step {step:g} m/s must be > 0")
+        if start > stop:
+            raise ValueError(f"--speeds item {item!r}: start {start:g} m/s is above stop "
+                             f"{stop:g} m/s")
+        n = math.floor((stop - start) / step + 1e-9) + 1
+        speeds.extend(round(start + i * step, _SPEED_DECIMALS) for i in range(n))
+    repeated = sorted({v for v in speeds if speeds.count(v) > 1})
+    if repeated:
+        raise ValueError(f"--speeds {text!r} repeats {', '.join(f'{v:g}' for v in repeated)} m/s")
+    return tuple(speeds)
+
+
+def read_subjects(path: str | Path) -> tuple[Subject, ...]:
+    """The people of a subjects CSV (`SUBJECT_FILE_COLUMNS`), one per row.
+
+    Raises:
+        ValueError: an unknown or missing column, a bad value (naming the line), no rows, or two
+            people with one name.
+    """
+    with open(path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+        columns = [] if not rows else list(rows[0])
+    unknown = [c for c in columns if c not in SUBJECT_FILE_COLUMNS]
+    if unknown:
+        raise ValueError(f"{path}: unknown column(s) {unknown}; allowed: "
+                         f"{', '.join(SUBJECT_FILE_COLUMNS)} (height_m and mass_kg required)")
+    missing = [c for c in ("height_m", "mass_kg") if c not in columns]
+    if not rows or missing:
+        raise ValueError(f"{path}: needs a header with height_m and mass_kg and at least one "
+                         f"row (missing: {missing or 'rows'})")
+    subjects = []
+    for line, row in enumerate(rows, start=2):
+        try:
+            subjects.append(Subject(
+                height_m=float(row["height_m"]), mass_kg=float(row["mass_kg"]),
+                sex=row.get("sex") or "male", name=row.get("name") or None,
+                seed=int(row.get("seed") or 0)))
+        except (ValueError, TypeError) as error:
+            raise ValueError(f"{path}, line {line}: {error}") from None
+    return tuple(subjects)
+
+
+def resolve_subjects(spec: str) -> tuple[Subject, ...]:
+    """"default" (`DEFAULT_SUBJECT`), "study" (the study's 20 people, `exosim.cohort`) or a
+    subjects CSV (`read_subjects`)."""
+    if spec == "default":
+        return (DEFAULT_SUBJECT,)
+    if spec == "study":
+        from exosim.cohort import sample_cohort
+
+        return tuple(sample_cohort())
+    if not Path(spec).is_file():
+        raise ValueError(f"--subjects {spec!r} is not 'default', 'study' or an existing CSV file")
+    return read_subjects(spec)
+
+
+# --- what a sweep is -----------------------------------------------------------------------------
+def _subject_dict(subject: Subject) -> dict[str, Any]:
+    return {**asdict(subject), "name": subject.label}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep: a person at one speed in one condition.
+
+    Attributes:
+        subject: the person; speed_m_s: belt speed, m/s; seconds: duration, s.
+        condition: "no-exo", "assist-off" or "assist-on".
+        controller: the assist-on controller's registered name; `NO_CONTROLLER` otherwise.
+    """
+
+    subject: Subject
+    speed_m_s: float
+    condition: str
+    controller: str
+    seconds: float
+
+    def sim_config(self) -> SimConfig:
+        """The run (`exosim.sim`), every other setting at its default."""
+        return SimConfig(subject=self.subject, speed_m_s=self.speed_m_s, seconds=self.seconds,
+                         condition=self.condition, controller=self.controller)
+
+    @property
+    def key(self) -> str:
+        """16 hex digits of the SHA-256 of the run's config: the cell's file name."""
+        text = json.dumps({"format_version": FORMAT_VERSION, "run": self.sim_config().to_dict()},
+                          sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def label(self) -> str:
+        """A readable name, e.g. `default_1.25_assist-on_gmf`."""
+        return f"{self.subject.label}_{self.speed_m_s:.2f}_{self.condition}_{self.controller}"
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A sweep: every subject × speed × condition, assist-on with `controller`.
+
+    Attributes:
+        subjects: the people (distinct labels).
+        speeds_m_s: belt speeds, m/s, each in [0.5, 1.85], distinct.
+        conditions: a subset of "no-exo", "assist-off", "assist-on", distinct.
+        controller: registered controller name (`exosim.control`) of the assist-on cells.
+        seconds: duration of each run, s; more than the simulation's settling time (2 s).
+    """
+
+    subjects: tuple[Subject, ...] = (DEFAULT_SUBJECT,)
+    speeds_m_s: tuple[float, ...] = parse_speeds(DEFAULT_SPEEDS)
+    conditions: tuple[str, ...] = CONDITIONS
+    controller: str = "gmf"
+    seconds: float = DEFAULT_SECONDS
+    _cells: tuple[Cell, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("subjects", "speeds_m_s", "conditions"):
+            values = tuple(getattr(self, name))
+            object.__setattr__(self, name, values)
+            keys = [s.label for s in values] if name == "subjects" else list(values)
+            if not values or len(set(keys)) < len(keys):
+                raise ValueError(f"SweepConfig.{name} = {keys!r} must be non-empty and distinct")
+        object.__setattr__(self, "speeds_m_s",
+                           tuple(round(float(v), _SPEED_DECIMALS) for v in self.speeds_m_s))
+        low, high = SPEED_RANGE_M_S
+        bad = [v for v in self.speeds_m_s if not low <= v <= high]
+        if bad:
+            raise ValueError(f"SweepConfig.speeds_m_s: {bad} outside [{low}, {high}] m/s")
+        unknown = [c for c in self.conditions if c not in CONDITIONS]
+        if unknown:
+            raise ValueError(f"SweepConfig.conditions: {unknown} not in {CONDITIONS}")
+        if self.controller not in available_controllers():
+            raise ValueError(f"SweepConfig.controller = {self.controller!r} is not registered; "
+                             f"available: {', '.join(available_controllers())}")
+        settle_s = SimConfig.settle_s
+        if not self.seconds > settle_s:  # also rejects NaN
+            raise ValueError(f"SweepConfig.seconds = {self.seconds!r} s must exceed the "
+                             f"simulation's settling time, {settle_s:g} s")
+        object.__setattr__(self, "seconds", float(self.seconds))
+        object.__setattr__(self, "_cells", tuple(
+            Cell(subject, speed, condition,
+                 self.controller if condition == "assist-on" else NO_CONTROLLER, self.seconds)
+            for subject in self.subjects for speed in self.speeds_m_s
+            for condition in self.conditions))
+
+    @property
+    def cells(self) -> tuple[Cell, ...]:
+        """Subject by subject, speed by speed, condition by condition."""
+        return self._cells
+
+    def to_dict(self) -> dict[str, Any]:
+        """What `sweep.json` holds (with the format)."""
+        return {"format": FORMAT, "format_version": FORMAT_VERSION,
+                "subjects": [_subject_dict(s) for s in self.subjects],
+                "speeds_m_s": list(self.speeds_m_s), "conditions": list(self.conditions),
+                "controller": self.controller, "seconds": self.seconds}
+
+
+# --- one cell ------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class CellResult:
+    """What a cell's run gave.
+
+    Attributes:
+        status: "ok" or "failed" (the simulation's), or "error" (it raised; see `error`).
+        error: why it failed or raised, "" when ok.
+        wall_s: wall-clock time of the cell, s.
+        metrics: `exosim.sim.METRIC_KEYS`, NaN where undefined.
+        assist_cycle_nm: (CYCLE_BINS,) mean applied exo torque over the gait cycle (both legs,
+            each at its own phase, after the settling time), Nm; NaN where no sample fell.
+        recording: the cell's `.rrd` file, when asked for; not stored in the cell's JSON.
+    """
+
+    status: str
+    error: str
+    wall_s: float
+    metrics: dict[str, float]
+    assist_cycle_nm: np.ndarray
+    recording: bytes | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        def number(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        return {"status": self.status, "error": self.error, "wall_s": self.wall_s,
+                "metrics": {k: number(v) for k, v in self.metrics.items()},
+                "assist_cycle_nm": [number(v) for v in self.assist_cycle_nm]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CellResult:
+        def number(value: float | None) -> float:
+            return math.nan if value is None else float(value)
+
+        return cls(status=data["status"], error=data["error"], wall_s=float(data["wall_s"]),
+                   metrics={k: number(v) for k, v in data["metrics"].items()},
+                   assist_cycle_nm=np.array([number(v) for v in data["assist_cycle_nm"]]))
+
+
+def gait_cycle_mean(values: np.ndarray, phase: np.ndarray, bins: int = CYCLE_BINS,
+                    ) -> np.ndarray:
+    """Mean of `values` (T, 2) over the gait cycle, both legs pooled, each leg binned by its own
+    `phase` (T, 2), cycles (NaN: no phase); (bins,), NaN for an empty bin."""
+    valid = np.isfinite(phase)
+    index = np.minimum((np.mod(phase[valid], 1.0) * bins).astype(int), bins - 1)
+    sums = np.bincount(index, weights=values[valid], minlength=bins)
+    counts = np.bincount(index, minlength=bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(counts > 0, sums / counts, np.nan)
+
+
+def _cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
+    keep = result.time_s >= result.config.settle_s
+    recording = None
+    if record and len(result.time_s) >= 2:
+        from exosim.recording import record as write_recording
+
+        with tempfile.TemporaryDirectory() as folder:
+            recording = write_recording(result, Path(folder) / "cell.rrd").read_bytes()
+    return CellResult(result.status, result.error, wall_s, dict(result.metrics),
+                      gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]), recording)
+
+
+def run_cell(cell: Cell, record: bool = False) -> CellResult:
+    """Simulates `cell` (and records it if `record`); an exception becomes status "error"."""
+    from exosim.sim import simulate
+
+    start = time.perf_counter()
+    try:
+        result = simulate(cell.sim_config())
+        return _cell_result(result, time.perf_counter() - start, record)
+    except Exception as error:  # recorded with the cell; the sweep goes on
+        where = traceback.extract_tb(error.__traceback__)[-1]
+        return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}"
+                                   f":{where.lineno})", time.perf_counter() - start,
+                          dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
+
+
+# --- the output folder ---------------------------------------------------------------------------
+def _prepare_folder(folder: Path, config: SweepConfig) -> None:
+    """Create `folder` with `sweep.json`, or check that the sweep it holds is this one."""
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--out {folder} is a file; give a folder")
+    path = folder / CONFIG_FILE
+    wanted = config.to_dict()
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as error:
+            raise ValueError(f"{path} is unreadable ({error}); not touching {folder}") from None
+        if stored != wanted:
+            differ = sorted(k for k in wanted.keys() | stored.keys()
+                            if wanted.get(k) != stored.get(k))
+            raise ValueError(f"{folder} holds another sweep (its {CONFIG_FILE} differs in "
+                             f"{', '.join(differ)}); nothing was changed: give another --out, or "
+                             f"delete the folder to start again")
+        return
+    if folder.exists() and any(folder.iterdir()):
+        raise ValueError(f"{folder} is not empty and holds no {CONFIG_FILE}: not a sweep folder; "
+                         f"nothing was changed: give a new or empty --out")
+    write_json_atomic(path, wanted)
+
+
+def _cell_path(folder: Path, cell: Cell) -> Path:
+    return folder / CELLS_DIR / f"{cell.key}.json"
+
+
+def _recording_path(folder: Path, cell: Cell) -> Path:
+    return folder / RECORDINGS_DIR / f"{cell.label}.rrd"
+
+
+def _load_cell(folder: Path, cell: Cell) -> CellResult | None:
+    """The stored result of `cell`, or None when missing, unreadable or of another run."""
+    try:
+        data = json.loads(_cell_path(folder, cell).read_text(encoding="utf-8"))
+        if data["key"] != cell.key or data["run"] != cell.sim_config().to_dict():
+            return None
+        return CellResult.from_dict(data["result"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _store_cell(folder: Path, cell: Cell, result: CellResult) -> None:
+    if result.recording is not None:
+        write_bytes_atomic(_recording_path(folder, cell), result.recording)
+    write_json_atomic(_cell_path(folder, cell), {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "key": cell.key, "label": cell.label,
+        "run": cell.sim_config().to_dict(), "result": result.to_dict()})
+
+
+def row_columns() -> tuple[str, ...]:
+    """The columns of `results.csv`, units in the names."""
+    rest = tuple(k for k in METRIC_KEYS if k not in HEADLINE_METRICS)
+    return ("subject", "height_m", "mass_kg", "sex", "speed_m_s", "condition", "controller",
+            "seconds", *HEADLINE_METRICS, "status", "error", "wall_s", *rest, "cell")
+
+
+def result_row(cell: Cell, result: CellResult) -> dict[str, Any]:
+    """One results row (`row_columns`); NaN where a metric is undefined."""
+    subject = cell.subject
+    row = {"subject": subject.label, "height_m": subject.height_m, "mass_kg": subject.mass_kg,
+           "sex": subject.sex, "speed_m_s": cell.speed_m_s, "condition": cell.condition,
+           "controller": cell.controller, "seconds": cell.seconds, "status": result.status,
+           "error": result.error, "wall_s": result.wall_s, "cell": cell.key,
+           **{k: result.metrics.get(k, math.nan) for k in METRIC_KEYS}}
+    return {name: row[name] for name in row_columns()}
+
+
+def _write_tables(folder: Path, rows: list[dict[str, Any]], parquet: bool) -> None:
+    """results.csv (and results.parquet) of `rows`, atomically."""
+    import pyarrow as pa
+    import pyarrow.csv
+    import pyarrow.parquet
+
+    names = row_columns()
+    columns = {name: [row[name] for row in rows] for name in names}
+    text = {"subject", "sex", "condition", "controller", "status", "error", "cell"}
+    table = pa.table({name: pa.array(values, pa.string() if name in text else pa.float64(),
+                                     from_pandas=True)  # NaN: null, an empty CSV field
+                      for name, values in columns.items()})
+    buffer = BytesIO()
+    pyarrow.csv.write_csv(table, buffer)
+    write_bytes_atomic(folder / "results.csv", buffer.getvalue())
+    if parquet:
+        buffer = BytesIO()
+        pyarrow.parquet.write_table(table, buffer)
+        write_bytes_atomic(folder / "results.parquet", buffer.getvalue())
+
+
+# --- the sweep -----------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SweepOutcome:
+    """A finished `run_sweep`.
+
+    Attributes:
+        folder: the output folder.
+        ran, skipped: cells run now and cells found finished.
+        results: every cell's result, in cell order.
+        wall_s: wall-clock time of this call, s.
+    """
+
+    folder: Path
+    config: SweepConfig
+    ran: int
+    skipped: int
+    results: dict[Cell, CellResult]
+    wall_s: float
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return [result_row(cell, result) for cell, result in self.results.items()]
+
+
+def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None = None,
+              record: bool = False, report: bool = True, progress: bool = True,
+              cell_fn: Callable[[Cell], CellResult] = run_cell) -> SweepOutcome:
+    """Runs the cells of `config` not yet finished in `folder` (see the module docstring).
+
+    Args:
+        executor: where cells run (default `LocalExecutor()`: one process per core).
+        record: also write each cell's Rerun recording (cells without one run again).
+        report: write results.parquet, summary.md and the plots at the end.
+        progress: a progress bar with ETA, one step per cell.
+        cell_fn: runs one cell (picklable for process and Ray workers; tests pass fakes).
+
+    Raises:
+        ValueError: `folder` holds another sweep or other files (nothing is changed), or the
+            assist-on controller cannot be built (e.g. its weights file is missing).
+    """
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    folder = Path(folder)
+    _prepare_folder(folder, config)
+    cells = config.cells
+    results: dict[Cell, CellResult] = {}
+    for cell in cells:
+        stored = _load_cell(folder, cell)
+        if stored is not None and stored.status in _FINISHED and (
+                not record or _recording_path(folder, cell).exists()):
+            results[cell] = stored
+    todo = [cell for cell in cells if cell not in results]
+    skipped = len(results)
+    if todo and "assist-on" in config.conditions:
+        try:  # fails here rather than in every cell
+            make_controller(config.controller)
+        except Exception as error:
+            raise ValueError(f"controller {config.controller!r} cannot be built: "
+                             f"{type(error).__name__}: {error}") from None
+    run: Callable[[Cell], CellResult] = partial(cell_fn, record=True) if record else cell_fn
+
+    def ordered() -> dict[Cell, CellResult]:
+        return {cell: results[cell] for cell in cells if cell in results}
+
+    with tqdm(total=len(cells), initial=skipped, unit="cell", desc="sweep",
+              disable=not progress) as bar:
+        for cell, result in (executor or LocalExecutor()).map_unordered(run, todo):
+            _store_cell(folder, cell, result)
+            results[cell] = result
+            _write_tables(folder, [result_row(c, r) for c, r in ordered().items()],
+                          parquet=False)
+            bar.update()
+            bar.set_postfix_str(cell.label)
+    outcome = SweepOutcome(folder, config, len(todo), skipped, ordered(), 0.0)
+    _write_tables(folder, outcome.rows, parquet=report)
+    if report:
+        from exosim.sweep_report import write_report
+
+        write_report(outcome)
+    return replace(outcome, wall_s=time.perf_counter() - start)
+

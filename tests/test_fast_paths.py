@@ -1,0 +1,161 @@
+"""The fast paths equal their references: inverse dynamics' MuJoCo pass and `mj_inverse`, the
+control loop's float filters and `exosim.sensors`, the decoders' linear pieces and the networks,
+the walking detector's queues and its window; the vectorised stance bookkeeping against cases
+counted by hand."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from controllers.filters import ScalarDifferentiator, ScalarLowPass
+from controllers.gru_numpy import Decoder, piecewise_linear
+from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector
+from controllers.weights import BodyRange, expected_shapes, load_weights, save_weights
+from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
+from exosim.exo import ExoSpec
+from exosim.model import HINGE_JOINTS, build
+from exosim.sensors import LowPass, differentiate
+from exosim.subject import Subject
+from training.models import architecture
+
+SUBJECT = Subject(1.70, 67.0, "male")
+
+
+# ---- inverse dynamics -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scene", ["none", "treadmill"])
+def test_inverse_pass_equals_mj_inverse(scene: str) -> None:
+    """With the exo (rotor armature, joint damping) and the belt, at random states."""
+    model = _id_model(build(SUBJECT, exo=ExoSpec(), scene=scene).model)
+    assert model.dof_armature.any() and model.dof_damping.any()
+    rng = np.random.default_rng(0)
+    n = 20
+    qpos = np.tile(model.qpos0, (n, 1)) + 0.3 * rng.standard_normal((n, model.nq))
+    qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)  # the root quaternion
+    qvel, qacc = rng.standard_normal((n, model.nv)), 5 * rng.standard_normal((n, model.nv))
+    hinges = slice(1, 1 + len(HINGE_JOINTS))
+    pelvis = model.body("pelvis").id
+    found = _inverse_pass(model, qpos, qvel, qacc, hinges, pelvis)
+    data = mujoco.MjData(model)
+    for i in range(n):
+        data.qpos[:], data.qvel[:], data.qacc[:] = qpos[i], qvel[i], qacc[i]
+        mujoco.mj_inverse(model, data)
+        scale = np.abs(data.qfrc_inverse).max()
+        np.testing.assert_allclose(found.qfrc[i], data.qfrc_inverse, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_array_equal(found.body_pos[i], data.xpos)
+        np.testing.assert_array_equal(found.body_mat[i], data.xmat.reshape(-1, 3, 3))
+        np.testing.assert_array_equal(found.anchors[i], data.xanchor[hinges])
+        np.testing.assert_array_equal(found.axes[i], data.xaxis[hinges])
+        np.testing.assert_array_equal(found.com[i], data.subtree_com[pelvis])
+
+
+def test_stance_progress_counts_each_stance_from_its_heel_strike() -> None:
+    stance = np.array([[1, 1, 0, 0, 1, 1, 1, 1], [0, 1, 1, 1, 1, 0, 0, 1]], bool).T
+    expected = np.array([[0.25, 0.75, 0, 0, 0.125, 0.375, 0.625, 0.875],
+                         [0, 0.125, 0.375, 0.625, 0.875, 0, 0, 0.5]]).T
+    np.testing.assert_array_equal(stance_progress(stance), expected)
+
+
+def test_load_shares_pass_from_the_trailing_to_the_leading_foot() -> None:
+    """Left stance, double support (right just landed: it leads), right stance, then a long
+    double support (standing) where the share follows the zero-moment point."""
+    rate = 100.0
+    stance = np.zeros((80, 2), bool)
+    stance[:14, 0] = stance[10:30, 1] = True  # double support 10..13, right leading
+    stance[30:, :] = True  # 0.5 s: standing
+    force = np.tile([0.0, 0.0, 600.0], (80, 1))
+    prior = np.zeros((80, 2, 2))
+    prior[:, 1, 0] = 0.4  # right foot 0.4 m ahead of the left
+    moment = np.zeros((80, 3))
+    moment[:, 1] = -600.0 * 0.1  # zero-moment point 0.1 m ahead of the left foot: 1/4 of the way
+    shares = load_shares(stance, rate, force, moment, prior)
+    np.testing.assert_array_equal(shares[:10], [[1.0, 0.0]] * 10)
+    u = (np.arange(4) + 0.5) / 4
+    rise = u**3 * (10 - 15 * u + 6 * u**2)
+    np.testing.assert_array_equal(shares[10:14, 1], rise)
+    np.testing.assert_array_equal(shares[10:14, 0], 1 - rise)
+    np.testing.assert_array_equal(shares[14:30], [[0.0, 1.0]] * 16)
+    np.testing.assert_allclose(shares[30:], [[0.75, 0.25]] * 50, rtol=0, atol=1e-12)
+
+
+# ---- the control loop's filters -----------------------------------------------------------------
+
+def test_scalar_lowpass_is_exosim_lowpass_bit_for_bit() -> None:
+    x = np.random.default_rng(1).normal(scale=30.0, size=(300, 2))
+    reference, scalar = LowPass(6.0, 100.0), ScalarLowPass(6.0, 100.0)
+    expected = np.array([reference.step(row) for row in x])
+    np.testing.assert_array_equal(np.array([scalar.step(row.tolist()) for row in x]), expected)
+    scalar.reset()
+    np.testing.assert_array_equal(scalar.step(x[0].tolist()), expected[0])
+
+
+def test_scalar_differentiator_is_the_training_datas_bit_for_bit() -> None:
+    """Dropped readings (held), a joint that starts late: as `exosim.sensors.differentiate`."""
+    rng = np.random.default_rng(2)
+    angle = 0.4 * np.sin(np.linspace(0, 12, 400))[:, None] + 0.01 * rng.normal(size=(400, 2))
+    angle[:7, 1] = np.nan  # the right encoder's first readings are missing
+    angle[rng.random((400, 2)) < 0.05] = np.nan
+    held, velocity, acceleration = differentiate(angle, 100.0)
+    differentiator = ScalarDifferentiator(100.0)
+    streamed = []
+    for row in angle:
+        v, a = differentiator.step(row.tolist())
+        streamed.append([*differentiator.angle, *v, *a])
+    np.testing.assert_array_equal(np.array(streamed), np.hstack([held, velocity, acceleration]))
+
+
+# ---- decoders as linear pieces ------------------------------------------------------------------
+
+def _random_weights(method: str, path, seed: int = 0):
+    """A GRU weights file of `method` with random tensors (initialisation-sized)."""
+    arch = architecture("gru", method)
+    rng = np.random.default_rng(seed)
+    tensors = {name: rng.normal(scale=1.0 / math.sqrt(shape[-1]), size=shape)
+               for name, shape in expected_shapes(arch, 100).items()}
+    save_weights(path, tensors, arch, 100.0, 100, np.zeros(6), np.ones(6),
+                 np.array([68.0, 1.70]), np.array([10.0, 0.07]),
+                 BodyRange((50.0, 90.0), (1.55, 1.85)), {}, "test")
+    return load_weights(path)
+
+
+@pytest.mark.parametrize("method", ["b1", "gmf", "gmf_invertible"])
+def test_decoder_pieces_equal_the_decoder(method: str, tmp_path) -> None:
+    decoder = Decoder(_random_weights(method, tmp_path / "w.safetensors"))
+    value = np.concatenate([np.linspace(-20.0, 20.0, 4001), [-1e6, 1e6]])
+    for q in ([55.0, 1.60], [68.0, 1.70], [90.0, 1.85]):
+        pieces = decoder.for_body(np.array(q))
+        expected = decoder.decode(value, np.array(q))
+        got = np.array([pieces(v) for v in value])
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+        assert list(pieces.breaks) == sorted(pieces.breaks)
+
+
+def test_piecewise_linear_of_a_rectifier_chain() -> None:
+    """|x| = relu(x) + relu(-x): two pieces meeting at 0; slopes from the hand."""
+    chain = [(np.array([[1.0, -1.0]]), np.zeros(2)), np.zeros(2),
+             (np.array([[1.0], [1.0]]), np.zeros(1))]
+    pieces = piecewise_linear(chain)
+    assert pieces.breaks == (0.0,) and pieces.slopes == (-1.0, 1.0)
+    assert [pieces(x) for x in (-2.0, 0.0, 3.0)] == [2.0, 0.0, 3.0]
+
+
+def test_walking_detector_is_the_range_over_its_window() -> None:
+    """The monotonic queues give the rule on the last `window` valid differences (the first
+    valid one filling the window), with hysteresis, invalid samples skipped."""
+    rng = np.random.default_rng(3)
+    detector = WalkingDetector(0.01, window_s=0.2)  # 20 samples
+    amplitude = np.repeat(rng.uniform(0.0, 0.4, 30), 20)  # bouts of walking and standing
+    angles = amplitude[:, None] * np.sin(np.arange(600) / 8)[:, None] * [1, -1] + 0.3
+    angles[rng.random(600) < 0.1, 0] = np.nan
+    window, walking = [], False
+    for angle in angles:
+        if np.isfinite(angle).all():
+            difference = angle[0] - angle[1]
+            window = [*(window or [difference] * 20)[1:], difference]
+            threshold = WALKING_OFF_RAD if walking else WALKING_ON_RAD
+            walking = max(window) - min(window) > threshold
+        assert detector.step(angle) == walking
