@@ -5,7 +5,16 @@ Each suite is a function `run(quick: bool) -> dict[str, float]` whose keys carry
 measured side by side in the same run, since machines are noisy.
 """
 
-from bench import controller, envs, estimation, gait_dynamics, mujoco_step, recording
+from bench import (
+    closed_loop,
+    controller,
+    envs,
+    estimation,
+    gait_dynamics,
+    mujoco_step,
+    recording,
+    sweep,
+)
 
 SUITES = {
     "mujoco_step": mujoco_step.run,
@@ -14,4 +23,6 @@ SUITES = {
     "controller": controller.run,
     "recording": recording.run,
     "envs": envs.run,
+    "sweep": sweep.run,
+    "closed_loop": closed_loop.run,
 }

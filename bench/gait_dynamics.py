@@ -1,5 +1,5 @@
-"""Reference gait and inverse dynamics: real-time factor on one core, and the study protocol for
-20 simulated people on all cores."""
+"""Reference gait and inverse dynamics: real-time factor on one core (best of `_REPEATS` runs:
+the machine is shared), and the study protocol for 20 simulated people on all cores."""
 
 import os
 import time
@@ -16,6 +16,7 @@ from exosim.subject import DEFAULT_SUBJECT, Subject
 
 _STUDY_SUBJECTS = 20
 _QUICK_STUDY_SUBJECTS = 2
+_REPEATS = 3
 
 
 def _study_subject(seed: int) -> float:
@@ -36,11 +37,14 @@ def run(quick: bool) -> dict[str, float]:
     start = time.perf_counter()
     family = gait_family(DEFAULT_SUBJECT, (1.25,))
     synthesis = time.perf_counter() - start
-    start = time.perf_counter()
-    trajectory = reference_gait(DEFAULT_SUBJECT, constant(1.25, seconds), rate_hz=100,
-                                family=family)
-    inverse_dynamics(built, trajectory)
-    realtime = seconds / (time.perf_counter() - start)
+    walls = []
+    for _ in range(_REPEATS):
+        start = time.perf_counter()
+        trajectory = reference_gait(DEFAULT_SUBJECT, constant(1.25, seconds), rate_hz=100,
+                                    family=family)
+        inverse_dynamics(built, trajectory)
+        walls.append(time.perf_counter() - start)
+    realtime = seconds / min(walls)
 
     workers = os.cpu_count() or 1
     subjects = _QUICK_STUDY_SUBJECTS if quick else _STUDY_SUBJECTS

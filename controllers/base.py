@@ -87,10 +87,13 @@ class AssistController(GuardedController):
     def reset(self, subject: Subject, dt: float) -> None:
         super().reset(subject, dt)
         self._mid_level = MidLevel(self.params, dt)
+        self.last_estimate_nm_per_kg = np.full(2, np.nan)
 
     def torque(self, sample: EncoderSample) -> np.ndarray:
         mass, limit = self.subject.mass_kg, MOMENT_LIMIT_NM_PER_KG
-        moment = np.asarray(self.estimate(sample), dtype=float).tolist()
+        estimate = np.asarray(self.estimate(sample), dtype=float)
+        self.last_estimate_nm_per_kg = estimate  # read by exosim.sim for moment_rmse_nm_per_kg
+        moment = estimate.tolist()
         return self._mid_level.step([min(max(m, -limit), limit) * mass if math.isfinite(m)
                                      else 0.0 for m in moment])
 

@@ -50,8 +50,8 @@ def angles_valid(angle_rad: np.ndarray, angle_range_rad: tuple[float, float] = A
                  ) -> bool:
     """True if both hip angles (left, right), rad, are finite and inside `angle_range_rad`."""
     low, high = angle_range_rad
-    left, right = angle_rad
-    return bool(low <= left <= high and low <= right <= high)  # False for NaN
+    left, right = np.asarray(angle_rad, dtype=float).tolist()  # floats compare fastest
+    return low <= left <= high and low <= right <= high  # False for NaN
 
 
 class SafetyLayer:
@@ -172,8 +172,7 @@ class WalkingDetector:
     def step(self, angle_rad: np.ndarray) -> bool:
         """True while walking, after this tick's hip angles (left, right), rad."""
         if angles_valid(angle_rad, self.angle_range_rad):
-            left, right = angle_rad
-            difference = float(left - right)
+            difference = float(angle_rad[0] - angle_rad[1])
             self._index += self._size if self._index < 0 else 1
             highs, lows, index = self._highs, self._lows, self._index
             while highs and highs[-1][1] <= difference:

@@ -375,6 +375,9 @@ def cmd_sweep(args: argparse.Namespace) -> None:
                          speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
                          controller=args.controller,
                          **({} if args.seconds is None else {"seconds": args.seconds}))
+    if args.address is not None and args.workers is not None:
+        print("exosim sweep: warning: --workers is ignored with --address (the cluster's CPUs "
+              "run the tasks)", file=sys.stderr)
     executor = make_executor(args.executor, workers=args.workers, address=args.address)
     print(f"sweep of {len(config.cells)} cells ({len(config.subjects)} person(s) x "
           f"{len(config.speeds_m_s)} speeds x {len(conditions)} conditions, "
@@ -391,6 +394,55 @@ def cmd_sweep(args: argparse.Namespace) -> None:
           f"({statuses.count('ok')} ok, {len(statuses) - statuses.count('ok')} not ok) in "
           f"{outcome.wall_s:.1f} s; wrote {args.out / 'results.csv'}, results.parquet, "
           f"{SUMMARY_FILE} and plots")
+
+
+_TUNE_GRIDS = {"k_values": "--k", "delta_values_s": "--delta", "kappa_values_nm": "--kappa",
+               "delta_t_values_s": "--delay"}
+"""`exosim.assistance.SearchConfig` grid field -> `exosim tune` option."""
+
+
+def cmd_tune(args: argparse.Namespace) -> None:
+    """Assistance search: per speed, the (gain, delay) with the largest proxy reduction."""
+    from exosim.assistance import SPACES, SearchConfig, parse_values, run_search
+    from exosim.assistance_report import SUMMARY_FILE, TABLE_FILE, heatmap_file
+    from exosim.executors import make_executor
+    from exosim.sweep import parse_speeds
+
+    controllers = tuple(c.strip() for c in args.controller.split(","))
+    unknown = [c for c in controllers if c not in SPACES]
+    if unknown:
+        raise ValueError(f"--controller {args.controller!r}: {unknown} cannot be searched; "
+                         f"allowed: {', '.join(SPACES)}")
+    given = {field: (option, getattr(args, option[2:])) for field, option in _TUNE_GRIDS.items()
+             if getattr(args, option[2:]) is not None}
+    for option, _ in given.values():
+        if not any(option in (SPACES[c].gain_option, SPACES[c].delay_option)
+                   for c in controllers):
+            raise ValueError(f"{option} does not apply to --controller {args.controller}")
+    grid = {field: parse_values(text, option) for field, (option, text) in given.items()}
+    config = SearchConfig(controllers=controllers, speeds_m_s=parse_speeds(args.speeds),
+                          seconds=args.seconds, refine=args.refine, subject=_subject(args),
+                          seed=args.seed, **grid)
+    executor = make_executor(args.executor, workers=args.workers, address=args.address)
+    print(f"assistance search: {', '.join(controllers)} at "
+          f"{', '.join(f'{v:g}' for v in config.speeds_m_s)} m/s, {config.seconds:g} s per run, "
+          f"{config.refine} refinement round(s), on {args.executor} into {args.out}",
+          file=sys.stderr, flush=True)
+    outcome = run_search(config, args.out, executor)
+    rows = []
+    for controller in controllers:
+        space = SPACES[controller]
+        for speed in config.speeds_m_s:
+            best, reference = outcome.best(controller, speed), outcome.reference(controller, speed)
+            rows.append((controller, f"{speed:.2f}",
+                         "–" if best is None else space.describe(best.gain, best.delay_s),
+                         "–" if best is None else f"{best.reduction_pct:+.1f} %",
+                         f"{reference.reduction_pct:+.1f} %"))
+    print(tabulate(rows, headers=("controller", "speed, m/s", "best", "reduction at best",
+                                  "at the reference point"), tablefmt="github"))
+    print(f"{outcome.ran} run(s), {outcome.skipped} already done, in {outcome.wall_s:.1f} s; "
+          f"wrote {args.out / TABLE_FILE}, {SUMMARY_FILE} and "
+          f"{', '.join(heatmap_file(v) for v in config.speeds_m_s)}")
 
 
 def cmd_env_check(args: argparse.Namespace) -> None:
@@ -493,8 +545,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="repetitions with seeds seed, seed + 1, ... (default 5; 2 with "
                             "--quick; 1 for ship)")
     train.add_argument("--quick", action="store_true",
-                       help="8 people, 3 speeds x 10 s, 8 short epochs: checks the pipeline "
-                            "in about 3 minutes")
+                       help="8 people, 3 speeds x 10 s, 5 epochs of 2048 windows: checks "
+                            "the pipeline in under 3 minutes")
     train.add_argument("--methods", nargs="+", choices=("b1", "b2", "gmf", "gmf_invertible"),
                        help="methods to train (default: accuracy all four; generalization "
                             "b1 b2 gmf)")
@@ -597,8 +649,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="assist-on controller: gmf (default, shipped weights), oracle, dof, "
                             "phase, or any registered name")
     sweep.add_argument("--seconds", type=float,
-                       help="duration of each cell, s, > 2 (default 20: ~15 strides at "
-                            "1.25 m/s)")
+                       help="duration of each cell, s, > 2 (default 30: 26 strides at "
+                            "1.25 m/s after the first 2 s)")
     sweep.add_argument("--executor", choices=("local", "ray"), default="local",
                        help="local process pool (default) or Ray tasks (pip install "
                             "'exosim[ray]')")
@@ -612,6 +664,37 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, required=True,
                        help="sweep folder (DIR); a restarted sweep resumes there")
     sweep.set_defaults(func=cmd_sweep)
+
+    tune = commands.add_parser(
+        "tune", help="assistance search: the (k, delta) or (kappa, delta_t) that saves most",
+        description="Searches, per speed, a grid of (k, delta) for gmf and oracle or (kappa, "
+                    "delta_t) for dof for the largest reduction of the person's metabolic proxy "
+                    "vs assist-off at the same speed (exosim.assistance), resumably: "
+                    "DIR/tuning.csv (every run), DIR/summary.md (the best point beside the "
+                    "study's k = 0.15, delta = 0.3 s) and DIR/heatmap_<speed>.png. Grids are "
+                    "start:stop:step and/or comma-separated values.")
+    _add_subject_args(tune)
+    tune.add_argument("--controller", default="oracle",
+                      help="comma-separated gmf, oracle, dof (default oracle)")
+    tune.add_argument("--speeds", default="1.25",
+                      help="start:stop:step and/or comma-separated speeds, m/s, in [0.5, 1.85] "
+                           "(default 1.25)")
+    tune.add_argument("--k", help="gmf/oracle assistance ratios (default 0:0.3:0.05)")
+    tune.add_argument("--delta", help="gmf/oracle delays, s (default 0:0.5:0.1)")
+    tune.add_argument("--kappa", help="dof feedback gains, Nm (default 0:20:5)")
+    tune.add_argument("--delay", help="dof delays delta_t, s (default 0:0.5:0.1)")
+    tune.add_argument("--refine", type=int, default=0,
+                      help="rounds of a finer 3 x 3 grid around the best point (default 0)")
+    tune.add_argument("--seconds", type=float, default=10.0,
+                      help="duration of each run, s, > 2 (default 10)")
+    tune.add_argument("--executor", choices=("local", "ray"), default="local",
+                      help="local process pool (default) or Ray tasks")
+    tune.add_argument("--address", help="with --executor ray: auto or HOST:PORT of a cluster")
+    tune.add_argument("--workers", type=int,
+                      help="processes or local Ray CPUs (default: one per core)")
+    tune.add_argument("--out", type=Path, required=True,
+                      help="search folder (DIR); a restarted search resumes there")
+    tune.set_defaults(func=cmd_tune)
 
     env_check = commands.add_parser(
         "env-check", help="check the Gymnasium and dm_control envs, run a controller as policy",

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from exosim.model import HINGE_JOINTS, SIDES, HumanoidModel
+from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, HumanoidModel
 from exosim.trajectory import Trajectory
 
 G = 9.81
@@ -104,58 +104,58 @@ class _InversePass:
         qfrc: (T, nv) generalised forces the motion needs (`mj_inverse`'s qfrc_inverse).
         body_pos: (T, nbody, 3) body frame origins, world frame, m.
         body_mat: (T, nbody, 3, 3) body frame orientations (body to world).
-        anchors, axes: (T, J, 3) hinge anchors (m) and unit axes, world frame.
+        cdof: (T, nv, 6) each degree of freedom's motion (rotation; translation of the point at
+            `com`), world axes: J^T [moment about `com`; force] is a wrench's generalised force.
         com: (T, 3) centre of mass of the pelvis subtree (the person), m.
     """
 
     qfrc: np.ndarray
     body_pos: np.ndarray
     body_mat: np.ndarray
-    anchors: np.ndarray
-    axes: np.ndarray
+    cdof: np.ndarray
     com: np.ndarray
 
 
 def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
-                  hinges: slice, pelvis: int) -> _InversePass:
-    """`mj_inverse` sample by sample on `model` (constraints disabled), with the frames of the
-    bodies and of the `hinges` (contiguous joint ids).
+                  pelvis: int) -> _InversePass:
+    """`mj_inverse` sample by sample on `model` (constraints disabled), with the body frames and
+    the degrees of freedom's motions about the centre of mass of `pelvis`, the root body.
 
-    Each sample runs only the stages inverse dynamics reads — kinematics, composite inertias,
-    their velocities, passive forces, then recursive Newton-Euler with the accelerations, written
-    straight into the output row (`mj_inverse` also builds and factorises the mass matrix and the
-    bias forces, which a prescribed motion does not use). Armature and passive forces are then
-    applied to all samples at once, qfrc = RNE(q, v, a) + armature · a − passive: what
-    `mj_inverse` gives without constraints (tests/test_dynamics.py checks that the two agree).
+    Each sample runs only the stages inverse dynamics reads — `mj_kinematics`, `mj_comPos`,
+    `mj_comVel`, `mj_passive`, then recursive Newton-Euler with the accelerations (`mj_rne`),
+    written straight into the output row; `mj_inverse` also builds and factorises the mass
+    matrix and the bias forces, which a prescribed motion does not use (the stages run here take
+    about 1.8 of its 3.1 µs per sample). Armature and passive forces are applied to all samples
+    at once, qfrc = RNE(q, v, a) + armature · a − passive: what `mj_inverse` gives without
+    constraints (tests/test_fast_paths.py checks the two agree, with the exo's armature and
+    damping).
     """
     if model.ntendon or model.nflex:
         raise ValueError(f"inverse dynamics needs a model without tendons or flexes (their "
                          f"armature is not in RNE); this one has {model.ntendon} tendons and "
                          f"{model.nflex} flexes")
-    n, n_hinges = len(qpos), hinges.stop - hinges.start
+    n = len(qpos)
     out = _InversePass(qfrc=np.empty((n, model.nv)), body_pos=np.empty((n, model.nbody, 3)),
                        body_mat=np.empty((n, model.nbody, 3, 3)),
-                       anchors=np.empty((n, n_hinges, 3)), axes=np.empty((n, n_hinges, 3)),
-                       com=np.empty((n, 3)))
+                       cdof=np.empty((n, model.nv, 6)), com=np.empty((n, 3)))
     passive = np.empty((n, model.nv))
     data = mujoco.MjData(model)
     # Views into MjData, fetched once (each attribute access builds a new array object).
     d_qpos, d_qvel, d_qacc, d_passive = data.qpos, data.qvel, data.qacc, data.qfrc_passive
-    d_pos, d_mat, d_com = data.xpos, data.xmat.reshape(-1, 3, 3), data.subtree_com[pelvis]
-    d_anchor, d_axis = data.xanchor[hinges], data.xaxis[hinges]
+    d_pos, d_mat = data.xpos, data.xmat.reshape(-1, 3, 3)
+    d_cdof, d_com = data.cdof, data.subtree_com[pelvis]
     kinematics, com_pos, com_vel = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel
     passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
-    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.body_pos, out.body_mat, out.anchors,
-               out.axes, out.com, strict=True)
-    for q, v, a, qfrc, pas, pos, mat, anchor, axis, com in rows:
+    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.body_pos, out.body_mat, out.cdof,
+               out.com, strict=True)
+    for q, v, a, qfrc, pas, pos, mat, cdof, com in rows:
         d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
         kinematics(model, data)
         com_pos(model, data)
         com_vel(model, data)
         passive_forces(model, data)
         rne(model, data, 1, qfrc)
-        pas[:], pos[:], mat[:], anchor[:], axis[:], com[:] = (d_passive, d_pos, d_mat, d_anchor,
-                                                              d_axis, d_com)
+        pas[:], pos[:], mat[:], cdof[:], com[:] = d_passive, d_pos, d_mat, d_cdof, d_com
     out.qfrc[:] += model.dof_armature * qacc - passive
     return out
 
@@ -273,10 +273,8 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     feet = [model.body(f"foot_{s}").id for s in SIDES]
     pelvis = model.body("pelvis").id
     root_dof = model.joint("root").dofadr[0]
-    # The hinges are joints 1.. njnt-1 (joint 0 is the free root): contiguous rows, so each
-    # sample costs a few plain copies.
-    assert np.array_equal(hinge_ids, np.arange(1, 1 + len(hinge_ids)))
-    found = _inverse_pass(model, qpos, qvel, qacc, slice(1, 1 + len(hinge_ids)), pelvis)
+    assert model.body_rootid[pelvis] == pelvis  # the person hangs from the world by the pelvis
+    found = _inverse_pass(model, qpos, qvel, qacc, pelvis)
     qfrc, com = found.qfrc, found.com
     foot_pos, foot_mat = found.body_pos[:, feet], found.body_mat[:, feet]
     pelvis_pos, pelvis_mat = found.body_pos[:, pelvis], found.body_mat[:, pelvis]
@@ -331,14 +329,13 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     # About the origin, then moved to the pelvis origin: M(o) = M(0) - o × F.
     residual_moment = moment - applied_moment - np.cross(pelvis_pos, residual_force)
 
-    # Joint moments: subtract the foot wrenches' joint torques a·((p - anchor) × F + tz z) from
-    # each leg's joints (`foot`: the foot below each of them).
+    # Joint moments: subtract the foot wrenches' generalised forces J^T [M; F] (moment about the
+    # centre of mass, `cdof`'s origin) from the joints of each foot's leg.
     moments = qfrc[:, hinge_dofs].copy()
-    chain, foot = np.array([(j, k) for j, name in enumerate(HINGE_JOINTS)
-                            for k, s in enumerate(SIDES) if name.endswith(f"_{s}")]).T
-    lever = cop3[:, foot] - found.anchors[:, chain]
-    torque = np.cross(lever, foot_force[:, foot]) + free[:, foot, None] * vertical
-    moments[:, chain] -= np.sum(found.axes[:, chain] * torque, -1)
+    legs = np.array([[HINGE_JOINTS.index(f"{j}_{s}") for j in LEG_JOINTS] for s in SIDES])
+    wrench = np.concatenate([np.cross(cop3 - com[:, None], foot_force)
+                             + free[..., None] * vertical, foot_force], -1)  # (T, side, 6)
+    moments[:, legs] -= np.sum(found.cdof[:, hinge_dofs[legs]] * wrench[:, :, None], -1)
     velocity = qvel[:, hinge_dofs]
     loaded = shares > 0
     cop3 = np.where(loaded[..., None], cop3, np.nan)

@@ -117,7 +117,7 @@ class RayExecutor:
         options = {"log_to_driver": False, "logging_level": "warning"}
         if self.address is None:
             os.environ.update(single_thread_environment())
-            ray.init(num_cpus=self.workers, include_dashboard=False, **options)
+            ray.init(address="local", num_cpus=self.workers, include_dashboard=False, **options)
         else:  # "auto" without a cluster: ConnectionError
             ray.init(address=self.address,
                      runtime_env={"env_vars": single_thread_environment()}, **options)

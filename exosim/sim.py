@@ -50,8 +50,9 @@ log the tick's start, then the rest): no Python loop per physics step. Row i of 
 holds the state at t_i = i / control_rate_hz, the encoder sample read then, the command computed
 from it, and the actuator and contact forces of the first physics step of tick i.
 
-Failure: NaN, MuJoCo warnings (`data.warning`) or a pelvis more than `_FALL_M` from its
-reference stop the run; the result has status "failed" and the reason. Metrics (`METRIC_KEYS`,
+Failure: NaN, MuJoCo warnings (`data.warning`), a pelvis more than `_FALL_M` from its
+reference or a person held up by the support (a fall: `_HELD_UP_BW`) stop the run; the result has
+status "failed" and the reason. Metrics (`METRIC_KEYS`,
 units in the names, per kg = per kg of the subject's mass, BW = the subject's weight) leave out
 the first `settle_s`; a failed run's metrics are all NaN.
 """
@@ -101,6 +102,10 @@ about the feet (its centre of mass is at 0.57 of height), so that the support ca
 upright against gravity (about m g h_com per rad), which the joint PD cannot."""
 _FALL_M = 0.3
 """A pelvis this far from its reference, m, fails the run."""
+_HELD_UP_BW = 0.25
+_HELD_UP_S = 1.0
+"""A vertical support force averaging more than `_HELD_UP_BW` body weights over `_HELD_UP_S`
+fails the run: the person no longer walks but is held up (walking needs a few per cent)."""
 _WARNINGS = tuple(name.removeprefix("mjWARN_") for name in sorted(
     (n for n in dir(mujoco.mjtWarning) if n.startswith("mjWARN_")),
     key=lambda n: int(getattr(mujoco.mjtWarning, n))))
@@ -221,7 +226,8 @@ class Tick:
         sample: the encoder sample the next command is computed from.
         exo_torque_nm: (2,) mean torque the exo applied over the tick (left, right), Nm.
         person_hip_power_w: (2,) hip power of the person at the tick's first physics step, W.
-        person_positive_power_w: positive mechanical power of the person, all joints, at the
+        person_positive_power_w: positive mechanical power of the person's sagittal hips, knees
+            and ankles (the joints of `metabolic_proxy_w_per_kg`), at the
             tick's first physics step, W.
         support_force_n: (3,) pelvis support force at the tick's first physics step, world, N.
         unstable: True when the physics went bad (NaN, MuJoCo warnings); `reason` says why.
@@ -452,6 +458,7 @@ class Simulation:
         hips = [HINGE_JOINTS.index(f"hip_flexion_{s}") for s in SIDES]
         self._hip_qpos = self._hinge_qpos[hips]
         self._hip_columns = np.array(hips)
+        self._proxy_columns = np.array([HINGE_JOINTS.index(j) for j in _PROXY_JOINTS])
         assert self.moments.joint_names == HINGE_JOINTS
         self._true_hip = self.moments.moment_nm[:, hips] / mass  # (T, 2) Nm/kg
 
@@ -480,6 +487,8 @@ class Simulation:
                                    + support_kv / support_kp * np.hstack([velocity, world_omega]))
         self._pelvis_ref = position
         self._pelvis_qpos = slice(root.qposadr[0], root.qposadr[0] + 3)
+        self._support_z = model.actuator("support_z").id
+        self._held_up_limit_n = _HELD_UP_BW * mass * G
         self._targets = targets
         # Every actuator but the belt's is ramped, in the order of their act: one slice of ctrl.
         ramped = np.flatnonzero(model.actuator_actadr >= 0)
@@ -521,6 +530,8 @@ class Simulation:
         self._log_encoder = np.zeros((n, 2))
         self._log_estimate = np.full((n, 2), np.nan)
         self._estimated = False
+        self._held_up = np.zeros(max(1, round(_HELD_UP_S * self.config.control_rate_hz)))
+        self._held_up_sum = 0.0
         self._start_wall = time.perf_counter()
         self._sample = self._read_encoder(0)
         return self._sample
@@ -581,7 +592,8 @@ class Simulation:
         power = torque * self._log_qvel[i, self._hinge_dof]
         return Tick(time_s=self._tick / rate, sample=self._sample, exo_torque_nm=mean_exo,
                     person_hip_power_w=power[self._hip_columns],
-                    person_positive_power_w=float(np.maximum(power, 0.0).sum()),
+                    person_positive_power_w=float(np.maximum(power[self._proxy_columns],
+                                                             0.0).sum()),
                     support_force_n=self._log_force[i, self._support_actuators[:3]],
                     unstable=bool(self._failure), reason=self._failure)
 
@@ -598,6 +610,13 @@ class Simulation:
         if not drift <= _FALL_M:  # also NaN
             return (f"the pelvis left its reference by {drift:.2f} m (> {_FALL_M} m) at "
                     f"t = {i * self._dt:.3f} s")
+        window = self._held_up
+        lift = self._log_force[i - 1, self._support_z]
+        self._held_up_sum += lift - window[i % len(window)]
+        window[i % len(window)] = lift
+        if self._held_up_sum > self._held_up_limit_n * len(window):
+            return (f"the support held the person up with more than {_HELD_UP_BW} body weights "
+                    f"over {_HELD_UP_S:g} s before t = {i * self._dt:.3f} s (a fall)")
         return ""
 
     def result(self) -> SimResult:

@@ -12,10 +12,11 @@ or Ray tasks) and writes, in the output folder:
 | `recordings/<cell>.rrd` | with `record=True`: each cell's Rerun recording (`exosim.recording`) |
 | `summary.md`, `*.png` | the proxy reductions and plots (`exosim.sweep_report`) |
 
-Every file is written atomically, each cell's by the calling process as soon as the cell
-returns (Ray workers on other machines need no shared file system), and `results.csv` is rebuilt
-after every cell, so a killed sweep loses at most the cells that were running. Restarted with the
-same config it skips the finished cells: status "ok", or "failed" (a physics failure of the
+The cells of one person and speed are one task (`run_group`: one gait-cycle synthesis for all).
+Every file is written atomically, each cell's by the calling process as soon as its task returns
+(Ray workers on other machines need no shared file system), and `results.csv` is rebuilt after
+every task, so a killed sweep loses at most the tasks that were running. Restarted with the same
+config it skips the finished cells: status "ok", or "failed" (a physics failure of the
 simulation, which would only repeat); cells that raised (status "error", e.g. a missing weights
 file) run again. Changing the simulation code does not change the keys: use a new folder then.
 """
@@ -30,7 +31,7 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from io import BytesIO
 from pathlib import Path
@@ -53,9 +54,9 @@ RECORDINGS_DIR = "recordings"
 NO_CONTROLLER = "none"
 """The controller column of no-exo and assist-off cells."""
 DEFAULT_SPEEDS = "0.5:1.85:0.05"
-DEFAULT_SECONDS = 20.0
-"""Per cell, s: about 15 strides after the settling time at 1.25 m/s, and the default sweep in
-about a minute on 2 cores (see the README)."""
+DEFAULT_SECONDS = 30.0
+"""Per cell, s: 26 complete strides after the settling time at 1.25 m/s (14 at 0.5, 32 at 1.85),
+and the default sweep in about a minute on 2 idle cores (see the README)."""
 CYCLE_BINS = 50
 """Bins of the gait-cycle mean assistance torque (2 % of the cycle each)."""
 HEADLINE_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
@@ -210,7 +211,6 @@ class SweepConfig:
     conditions: tuple[str, ...] = CONDITIONS
     controller: str = "gmf"
     seconds: float = DEFAULT_SECONDS
-    _cells: tuple[Cell, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("subjects", "speeds_m_s", "conditions"):
@@ -236,16 +236,15 @@ class SweepConfig:
             raise ValueError(f"SweepConfig.seconds = {self.seconds!r} s must exceed the "
                              f"simulation's settling time, {settle_s:g} s")
         object.__setattr__(self, "seconds", float(self.seconds))
-        object.__setattr__(self, "_cells", tuple(
-            Cell(subject, speed, condition,
-                 self.controller if condition == "assist-on" else NO_CONTROLLER, self.seconds)
-            for subject in self.subjects for speed in self.speeds_m_s
-            for condition in self.conditions))
 
     @property
     def cells(self) -> tuple[Cell, ...]:
         """Subject by subject, speed by speed, condition by condition."""
-        return self._cells
+        return tuple(Cell(subject, speed, condition,
+                          self.controller if condition == "assist-on" else NO_CONTROLLER,
+                          self.seconds)
+                     for subject in self.subjects for speed in self.speeds_m_s
+                     for condition in self.conditions)
 
     def to_dict(self) -> dict[str, Any]:
         """What `sweep.json` holds (with the format)."""
@@ -319,19 +318,42 @@ def _cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
                       gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]), recording)
 
 
-def run_cell(cell: Cell, record: bool = False) -> CellResult:
-    """Simulates `cell` (and records it if `record`); an exception becomes status "error"."""
+def _error_result(error: Exception, wall_s: float) -> CellResult:
+    where = traceback.extract_tb(error.__traceback__)[-1]
+    return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}:"
+                               f"{where.lineno})", wall_s,
+                      dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
+
+
+def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult, ...]:
+    """Simulates cells of one person and speed (and records them if `record`), with one
+    synthesis of their reference gait (`exosim.gait.gait_family`, about 1 s, the larger part
+    of a short cell's cost). An exception becomes status "error" (of every cell, if the gait
+    synthesis raised). Each cell's `wall_s` includes its share of the synthesis."""
+    from exosim.gait import family_speeds, gait_family
+    from exosim.protocols import make_protocol
     from exosim.sim import simulate
 
+    first = cells[0]
+    assert all((c.subject, c.speed_m_s, c.seconds) == (first.subject, first.speed_m_s,
+                                                       first.seconds) for c in cells)
     start = time.perf_counter()
     try:
-        result = simulate(cell.sim_config())
-        return _cell_result(result, time.perf_counter() - start, record)
-    except Exception as error:  # recorded with the cell; the sweep goes on
-        where = traceback.extract_tb(error.__traceback__)[-1]
-        return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}"
-                                   f":{where.lineno})", time.perf_counter() - start,
-                          dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
+        protocol = make_protocol("constant", speed_m_s=first.speed_m_s, duration_s=first.seconds)
+        family = gait_family(first.subject, family_speeds(protocol))
+    except Exception as error:  # recorded with the cells; the sweep goes on
+        return tuple(_error_result(error, (time.perf_counter() - start) / len(cells))
+                     for _ in cells)
+    share = (time.perf_counter() - start) / len(cells)
+    results = []
+    for cell in cells:
+        begin = time.perf_counter()
+        try:
+            result = simulate(cell.sim_config(), family=family)
+            results.append(_cell_result(result, share + time.perf_counter() - begin, record))
+        except Exception as error:
+            results.append(_error_result(error, share + time.perf_counter() - begin))
+    return tuple(results)
 
 
 # --- the output folder ---------------------------------------------------------------------------
@@ -451,7 +473,8 @@ class SweepOutcome:
 
 def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None = None,
               record: bool = False, report: bool = True, progress: bool = True,
-              cell_fn: Callable[[Cell], CellResult] = run_cell) -> SweepOutcome:
+              group_fn: Callable[[tuple[Cell, ...]], tuple[CellResult, ...]] = run_group,
+              ) -> SweepOutcome:
     """Runs the cells of `config` not yet finished in `folder` (see the module docstring).
 
     Args:
@@ -459,7 +482,8 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
         record: also write each cell's Rerun recording (cells without one run again).
         report: write results.parquet, summary.md and the plots at the end.
         progress: a progress bar with ETA, one step per cell.
-        cell_fn: runs one cell (picklable for process and Ray workers; tests pass fakes).
+        group_fn: runs the unfinished cells of one person and speed, one task each
+            (`run_group`; picklable for process and Ray workers; tests pass fakes).
 
     Raises:
         ValueError: `folder` holds another sweep or other files (nothing is changed), or the
@@ -485,20 +509,25 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
         except Exception as error:
             raise ValueError(f"controller {config.controller!r} cannot be built: "
                              f"{type(error).__name__}: {error}") from None
-    run: Callable[[Cell], CellResult] = partial(cell_fn, record=True) if record else cell_fn
+    groups: dict[tuple[Subject, float], list[Cell]] = {}
+    for cell in todo:
+        groups.setdefault((cell.subject, cell.speed_m_s), []).append(cell)
+    run = partial(group_fn, record=True) if record else group_fn
 
     def ordered() -> dict[Cell, CellResult]:
         return {cell: results[cell] for cell in cells if cell in results}
 
     with tqdm(total=len(cells), initial=skipped, unit="cell", desc="sweep",
               disable=not progress) as bar:
-        for cell, result in (executor or LocalExecutor()).map_unordered(run, todo):
-            _store_cell(folder, cell, result)
-            results[cell] = result
+        tasks = [tuple(group) for group in groups.values()]
+        for group, group_results in (executor or LocalExecutor()).map_unordered(run, tasks):
+            for cell, result in zip(group, group_results, strict=True):
+                _store_cell(folder, cell, result)
+                results[cell] = result
             _write_tables(folder, [result_row(c, r) for c, r in ordered().items()],
                           parquet=False)
-            bar.update()
-            bar.set_postfix_str(cell.label)
+            bar.update(len(group))
+            bar.set_postfix_str(f"{group[0].subject.label} {group[0].speed_m_s:.2f} m/s")
     outcome = SweepOutcome(folder, config, len(todo), skipped, ordered(), 0.0)
     _write_tables(folder, outcome.rows, parquet=report)
     if report:

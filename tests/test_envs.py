@@ -59,8 +59,8 @@ def _episode(env: HipExoEnv, actions: np.ndarray) -> tuple[np.ndarray, list[floa
 
 def test_docstring_tables_match_the_code():
     history = 3
-    names = hip_task.observation_names(history, observe_body=True)
     env = HipExoEnv(CONFIG, history_ticks=history)
+    names = env.observation_names
     assert env.observation_space.shape == (len(names),) == (4 * history + 4,)
     rows = re.findall(r"^\s*\| ([0-9Hks+ ]+) \| (\S+) \| (.+?) \|$", HipExoEnv.__doc__, re.M)
     observation_rows = [row for row in rows if "torque_command" not in row[1]]
@@ -94,7 +94,9 @@ def test_reward_terms_sum_to_the_reward_and_follow_the_logged_run():
     torque_rate = np.array([info["reward_torque_rate"] for info in infos])
     assert np.array_equal(metabolic + torque_rate, rewards)
     # -P+/m from the run's own log: the person's torques and velocities at each tick's start
-    power = result.person_torque_nm * result.joint_velocity_rad_s  # (T, J) W
+    sagittal = [result.joint_names.index(f"{joint}_{side}") for side in ("l", "r")
+                for joint in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion")]
+    power = (result.person_torque_nm * result.joint_velocity_rad_s)[:, sagittal]  # (T, 6) W
     mass = CONFIG.subject.mass_kg
     np.testing.assert_allclose(metabolic, -np.maximum(power, 0).sum(axis=1) / mass, rtol=1e-12)
     # the penalty from the applied torque (ramps linearly within a tick: mean = mid-point)
@@ -176,6 +178,23 @@ def test_random_variant_draws_subject_and_speed_from_the_reset_seed():
     np.testing.assert_array_equal(observation[-2:], configs[2].subject.body_parameters)
 
 
+def test_dm_control_physics_rebinds_to_a_new_episodes_simulation(monkeypatch):
+    task = hip_task.TaskConfig(sim=CONFIG, randomize=True)
+    drawn = hip_task.episode_config(task, seeding.np_random(2)[0])  # built by the test above
+    monkeypatch.setattr(hip_task, "episode_config", lambda task, rng: drawn)
+    env = dm_control_env.load(task)
+    first_simulation = env.physics.simulation
+    timestep = env.reset()
+    physics = env.physics
+    assert physics.simulation is not first_simulation and physics.simulation.config == drawn
+    assert physics.data.ptr is physics.simulation.data  # the live state, not a copy
+    assert physics.model.nq == physics.simulation.model.nq
+    np.testing.assert_array_equal(timestep.observation["body"], drawn.subject.body_parameters)
+    env.step(np.zeros(2))
+    hips = [physics.simulation.model.joint(f"hip_flexion_{side}").qposadr[0] for side in "lr"]
+    np.testing.assert_array_equal(physics.hip_angles(), physics.simulation.data.qpos[hips])
+
+
 def test_random_subjects_follow_the_study_cohort():
     rng = np.random.default_rng(0)
     subjects = [hip_task.draw_subject(rng) for _ in range(4000)]
@@ -230,6 +249,7 @@ def test_dm_control_env_follows_dm_env_and_matches_the_gymnasium_env():
     for action in actions:
         env.action_spec().validate(action)
         steps.append(env.step(action))
+        assert sum(env.task.reward_terms().values()) == steps[-1].reward
     assert [s.step_type for s in steps[1:-1]] == [dm_env.StepType.MID] * (TICKS - 1)
     assert steps[-1].step_type == dm_env.StepType.LAST and steps[-1].discount == 1.0
     for step, gym_observation in zip(steps, gym_observations, strict=True):

@@ -26,7 +26,8 @@ from training.report import PLOTS, body_parameter_share
 
 TINY = Budget(epochs=2, patience=0, max_windows=512, max_val_windows=256, eval_stride=20)
 SUMMARY_KEYS = {"n_repeats", "test_rmse_mean", "test_rmse_sd", "val_rmse_mean",
-                "train_rmse_mean", "r_tv", "decode_rmse", "decode_rmse_sd", "test_rmse_runs",
+                "train_rmse_mean", "r_tv", "decode_rmse", "decode_rmse_sd", "val_decode_rmse",
+                "test_rmse_runs",
                 "per_speed_rmse", "per_subject_rmse", "collapsed_runs", "frozen_gmf"}
 
 
@@ -74,6 +75,7 @@ def test_every_file_with_the_documented_schema(accuracy, dataset: Dataset) -> No
         assert sorted(summary["per_subject_rmse"]) == data["test_ids"]
         assert (summary["decode_rmse"] is None) == (method in ("b1", "b2"))
     assert results["models"]["gru"]["gmf_invertible"]["decode_rmse"] < 1e-5
+    assert results["models"]["gru"]["gmf_invertible"]["val_decode_rmse"] < 1e-5
     report = (out / "report.md").read_text()
     assert "0.1262 ± 0.0021" in report and "R_tv" in report  # the study's figures beside ours
 

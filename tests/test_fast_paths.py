@@ -17,7 +17,7 @@ from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector
 from controllers.weights import BodyRange, expected_shapes, load_weights, save_weights
 from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
 from exosim.exo import ExoSpec
-from exosim.model import HINGE_JOINTS, build
+from exosim.model import build
 from exosim.sensors import LowPass, differentiate
 from exosim.subject import Subject
 from training.models import architecture
@@ -37,9 +37,8 @@ def test_inverse_pass_equals_mj_inverse(scene: str) -> None:
     qpos = np.tile(model.qpos0, (n, 1)) + 0.3 * rng.standard_normal((n, model.nq))
     qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)  # the root quaternion
     qvel, qacc = rng.standard_normal((n, model.nv)), 5 * rng.standard_normal((n, model.nv))
-    hinges = slice(1, 1 + len(HINGE_JOINTS))
     pelvis = model.body("pelvis").id
-    found = _inverse_pass(model, qpos, qvel, qacc, hinges, pelvis)
+    found = _inverse_pass(model, qpos, qvel, qacc, pelvis)
     data = mujoco.MjData(model)
     for i in range(n):
         data.qpos[:], data.qvel[:], data.qacc[:] = qpos[i], qvel[i], qacc[i]
@@ -48,8 +47,7 @@ def test_inverse_pass_equals_mj_inverse(scene: str) -> None:
         np.testing.assert_allclose(found.qfrc[i], data.qfrc_inverse, rtol=0, atol=1e-12 * scale)
         np.testing.assert_array_equal(found.body_pos[i], data.xpos)
         np.testing.assert_array_equal(found.body_mat[i], data.xmat.reshape(-1, 3, 3))
-        np.testing.assert_array_equal(found.anchors[i], data.xanchor[hinges])
-        np.testing.assert_array_equal(found.axes[i], data.xaxis[hinges])
+        np.testing.assert_array_equal(found.cdof[i], data.cdof)
         np.testing.assert_array_equal(found.com[i], data.subtree_com[pelvis])
 
 

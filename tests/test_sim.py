@@ -164,12 +164,16 @@ def test_settle_longer_than_the_run_is_refused(family):
         Simulation(SimConfig(condition="no-exo", seconds=1.0, settle_s=2.0), family)
 
 
-def test_unstable_run_is_marked_failed_with_a_reason(family):
-    result = simulate(SimConfig(condition="no-exo", seconds=2.0, settle_s=0.5,
-                                stiffness_scale=1e5), family=family)
+@pytest.mark.parametrize(("stiffness_scale", "reason"), [
+    (1e5, "pelvis left its reference"),  # absurdly stiff joints: the state explodes
+    (0.05, "held the person up"),  # joints too weak to carry the body: a fall onto the support
+])
+def test_unstable_run_is_marked_failed_with_a_reason(family, stiffness_scale, reason):
+    result = simulate(SimConfig(condition="no-exo", seconds=3.0, settle_s=0.5,
+                                stiffness_scale=stiffness_scale), family=family)
     assert result.status == "failed"
-    assert "pelvis" in result.error
-    assert len(result.time_s) < 200
+    assert reason in result.error
+    assert len(result.time_s) < 250
     assert all(math.isnan(value) for value in result.metrics.values())
 
 

@@ -34,7 +34,7 @@ from exosim.sweep import (
     read_subjects,
     resolve_subjects,
     row_columns,
-    run_cell,
+    run_group,
     run_sweep,
 )
 from exosim.sweep_report import PLOT_FILES, SUMMARY_FILE
@@ -68,6 +68,10 @@ def fake_cell(cell, record: bool = False) -> CellResult:
         return CellResult("error", "RuntimeError: boom", 0.0, metrics, np.full(CYCLE_BINS, np.nan))
     cycle = speed * np.sin(2 * np.pi * (np.arange(CYCLE_BINS) + 0.5) / CYCLE_BINS)
     return CellResult("ok", "", 0.01, metrics, cycle, b"rrd" if record else None)
+
+
+def fake_group(cells, record: bool = False) -> tuple[CellResult, ...]:
+    return tuple(fake_cell(cell, record) for cell in cells)
 
 
 def _files(folder: Path) -> dict[str, bytes]:
@@ -178,21 +182,30 @@ def test_gait_cycle_mean_of_a_known_curve():
 
 
 def test_an_exception_in_a_cell_is_its_result(monkeypatch):
-    def boom(config):
-        raise RuntimeError("boom")
+    def simulate(config, family):
+        if config.condition == "assist-off":
+            raise RuntimeError("boom")
+        raise KeyError("bang")
 
-    monkeypatch.setattr("exosim.sim.simulate", boom)
-    result = run_cell(SweepConfig(speeds_m_s=(1.0,), controller="oracle").cells[0])
-    assert result.status == "error" and result.error.startswith("RuntimeError: boom")
-    assert np.isnan(list(result.metrics.values())).all()
+    families = []
+    monkeypatch.setattr("exosim.gait.gait_family", lambda *args: families.append(args))
+    monkeypatch.setattr("exosim.sim.simulate", simulate)
+    cells = SweepConfig(speeds_m_s=(1.0,), controller="oracle").cells
+    results = run_group(cells)
+    assert len(families) == 1  # one gait synthesis for the person and speed
+    assert [r.status for r in results] == ["error"] * 3
+    assert results[1].error.startswith("RuntimeError: boom (test_sweep.py:")
+    assert results[2].error.startswith("KeyError: 'bang'")
+    assert np.isnan(list(results[0].metrics.values())).all()
 
 
 # --- the output folder --------------------------------------------------------------------------
 def test_fake_sweep_tables_summary_and_resume(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0, 1.5), controller="oracle", seconds=5.0)
     executor = SerialExecutor()
-    outcome = run_sweep(config, tmp_path, executor, progress=False, cell_fn=fake_cell)
+    outcome = run_sweep(config, tmp_path, executor, progress=False, group_fn=fake_group)
     assert outcome.ran == 6 and outcome.skipped == 0
+    assert [len(group) for group in executor.calls] == [3, 3]  # a task per person and speed
     rows = _rows(tmp_path)
     assert tuple(rows[0]) == row_columns()
     assert [(float(r["speed_m_s"]), r["condition"]) for r in rows] == [
@@ -214,36 +227,37 @@ def test_fake_sweep_tables_summary_and_resume(tmp_path):
     assert all((tmp_path / name).stat().st_size > 0 for name in PLOT_FILES)
 
     again = SerialExecutor()  # the error cell runs again, the finished ones do not
-    outcome = run_sweep(config, tmp_path, again, progress=False, cell_fn=fake_cell)
-    assert [(c.speed_m_s, c.condition) for c in again.calls] == [(1.5, "assist-on")]
+    outcome = run_sweep(config, tmp_path, again, progress=False, group_fn=fake_group)
+    assert [[(c.speed_m_s, c.condition) for c in group] for group in again.calls] == [
+        [(1.5, "assist-on")]]
     assert outcome.skipped == 5 and len(_rows(tmp_path)) == 6
 
 
 def test_recordings_are_written_and_missing_ones_rerun(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
-    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, cell_fn=fake_cell)
+    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, group_fn=fake_group)
     executor = SerialExecutor()
     run_sweep(config, tmp_path, executor, record=True, report=False, progress=False,
-              cell_fn=fake_cell)
+              group_fn=fake_group)
     assert len(executor.calls) == 1  # it had no recording yet
     assert (tmp_path / "recordings" / "default_1.00_no-exo_none.rrd").read_bytes() == b"rrd"
     executor = SerialExecutor()
     run_sweep(config, tmp_path, executor, record=True, report=False, progress=False,
-              cell_fn=fake_cell)
+              group_fn=fake_group)
     assert executor.calls == []
 
 
 def test_another_sweeps_folder_is_refused_untouched(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
-    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, cell_fn=fake_cell)
+    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, group_fn=fake_group)
     before = _files(tmp_path)
     other = SweepConfig(speeds_m_s=(1.0, 1.2), conditions=("no-exo",), seconds=5.0)
     with pytest.raises(ValueError, match=r"holds another sweep .* differs in speeds_m_s"):
-        run_sweep(other, tmp_path, SerialExecutor(), progress=False, cell_fn=fake_cell)
+        run_sweep(other, tmp_path, SerialExecutor(), progress=False, group_fn=fake_group)
     assert _files(tmp_path) == before
     (tmp_path / CONFIG_FILE).unlink()
     with pytest.raises(ValueError, match=re.escape("not empty and holds no sweep.json")):
-        run_sweep(config, tmp_path, SerialExecutor(), progress=False, cell_fn=fake_cell)
+        run_sweep(config, tmp_path, SerialExecutor(), progress=False, group_fn=fake_group)
 
 
 # --- the command --------------------------------------------------------------------------------
@@ -278,21 +292,22 @@ def _sweep_command(out: Path) -> list[str]:
 
 
 def test_killed_sweep_resumes_without_losing_or_repeating_cells(tmp_path):
-    """Real cells: the CLI is killed once two have finished, then run again to the end."""
+    """Six real cells, a task per speed: the CLI is killed once the first task's cells are in
+    results.csv, then run again to the end."""
     out, cells = tmp_path / "sweep", tmp_path / "sweep" / CELLS_DIR
     env = {**os.environ, "MUJOCO_GL": "disable"}
     process = subprocess.Popen(_sweep_command(out), cwd=REPO, env=env, start_new_session=True,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while len(list(cells.glob("*.json"))) < 2:
+        while not (out / "results.csv").exists():
             assert process.poll() is None and time.monotonic() < deadline, "no progress"
             time.sleep(0.05)
     finally:
         os.killpg(process.pid, signal.SIGKILL)
         process.wait()
     finished = {p.name: p.stat().st_mtime_ns for p in cells.glob("*.json")}
-    assert 2 <= len(finished) < 6 and len(_rows(out)) == len(finished)
+    assert len(finished) in (2, 4) and len(_rows(out)) == len(finished)
     done = subprocess.run(_sweep_command(out), cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -326,3 +341,15 @@ def test_ray_gives_the_local_executors_results(tmp_path):
     strip = [{k: v for k, v in row.items() if k != "wall_s"} for row in _rows(tmp_path / "local")]
     assert strip == [{k: v for k, v in row.items() if k != "wall_s"}
                      for row in _rows(tmp_path / "ray")]
+
+
+def test_record_writes_a_readable_recording_per_cell(tmp_path):
+    import rerun as rr
+
+    config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=REAL_SECONDS)
+    outcome = run_sweep(config, tmp_path, LocalExecutor(1), record=True, report=False,
+                        progress=False)
+    assert [r.status for r in outcome.results.values()] == ["ok"]
+    path = tmp_path / "recordings" / "default_1.00_no-exo_none.rrd"
+    entities = {c.entity_path for c in rr.chunk.RrdReader(path).stream().to_chunks()}
+    assert {"/world/bodies/pelvis", "/signals/belt_speed_m_s"} <= entities

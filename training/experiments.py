@@ -18,8 +18,8 @@ Output folder:
 - `runs/<estimator>_<method>_r<repeat>.safetensors` and `.json`: one trained model
   (`training.export`) and its record (`RUN_FIELDS`); the record, written last, marks the run as
   finished. A restarted experiment skips every run whose record has the same `key` (SHA-256 of
-  dataset hash, split, training config, evaluation stride and frozen base) and whose weights
-  file exists.
+  dataset hash, split, training config, evaluation stride and frozen base) and the current
+  fields, and whose weights file exists.
 - `results.json` (`results` below), `report.md` and plots (`training.report`).
 - `gmf_gru.safetensors`: the GRU gmf repeat with the lowest validation RMSE, when trained.
 
@@ -41,6 +41,7 @@ A model summary (RMSEs in Nm/kg): `n_repeats`; `test_rmse_mean`, `test_rmse_sd` 
 repeats; null for one repeat); `val_rmse_mean`; `train_rmse_mean` (training mini-batches of the
 best epoch); `r_tv` (mean over repeats of (test − val) / val); `decode_rmse`, `decode_rmse_sd`
 (D(G(q, M), q) against M on the test windows, mean and SD over repeats; null for b1, b2);
+`val_decode_rmse` (the same on the validation windows: the training bodies);
 `test_rmse_runs` (per repeat); `per_speed_rmse` (speed m/s as
 text, "0.50" → mean over repeats); `per_subject_rmse` (test id → mean over repeats);
 `collapsed_runs` (repeats whose GMF collapsed); `frozen_gmf`.
@@ -103,8 +104,8 @@ TRACE_S = 3.0
 first `TRACE_S` seconds after the first full window, left leg."""
 RUN_FIELDS = ("format_version", "name", "key", "estimator", "method", "repeat", "frozen_from",
               "train_config", "best_epoch", "wall_time_s", "windows_per_s", "history",
-              "train_rmse", "val_rmse", "test_rmse", "decode_rmse", "collapse", "per_speed_rmse",
-              "per_subject_rmse", "trace")
+              "train_rmse", "val_rmse", "test_rmse", "decode_rmse", "val_decode_rmse", "collapse",
+              "per_speed_rmse", "per_subject_rmse", "trace")
 CACHE_ENV = "EXOSIM_CACHE"
 """Environment variable naming the cache folder (default `~/.cache/exosim`)."""
 
@@ -130,8 +131,9 @@ class Budget:
 FULL = Budget(epochs=40, patience=8, max_windows=32768, max_val_windows=8192, eval_stride=5)
 """accuracy and generalization: 40 epochs of 32768 windows (5120 Adam steps of 256) at most."""
 SHIP = Budget(epochs=100, patience=15, max_windows=32768, max_val_windows=8192, eval_stride=5)
-QUICK = Budget(epochs=8, patience=0, max_windows=4096, max_val_windows=2048, eval_stride=10)
-"""`--quick`: 8 epochs of 4096 windows; far from converged, it checks the pipeline."""
+QUICK = Budget(epochs=5, patience=0, max_windows=2048, max_val_windows=1024, eval_stride=10)
+"""`--quick`: 5 epochs of 2048 windows (40 Adam steps); far from converged (GMF stays on its
+initial plateau), it checks the pipeline."""
 QUICK_DATASET = DatasetConfig(n_subjects=8, n_male=5, protocol="short")
 """`--quick` data: 8 people (4 train + validation, 4 test), 3 speeds held 10 s each."""
 QUICK_REPEATS = 2
@@ -324,6 +326,7 @@ def _trace(model: torch.nn.Module, recording: Recording, window: int) -> dict[st
 def _evaluate(result: TrainResult, splits: Splits) -> dict[str, Any]:
     """The record fields that come from evaluating the trained model."""
     model = result.model()
+    is_gmf = isinstance(model, GMFModel)
     test_prediction = predict(model, splits.test)
     val_prediction = predict(model, splits.val_eval)
     test, speeds = splits.test.targets, np.round(splits.test.speeds, 2)
@@ -332,7 +335,8 @@ def _evaluate(result: TrainResult, splits: Splits) -> dict[str, Any]:
         "train_rmse": result.history[result.best_epoch].train_rmse_nm_per_kg,
         "val_rmse": rmse(val_prediction, splits.val_eval.targets),
         "test_rmse": rmse(test_prediction, test),
-        "decode_rmse": _decode_rmse(model, splits.test) if isinstance(model, GMFModel) else None,
+        "decode_rmse": _decode_rmse(model, splits.test) if is_gmf else None,
+        "val_decode_rmse": _decode_rmse(model, splits.val_eval) if is_gmf else None,
         "collapse": collapse,
         "per_speed_rmse": {f"{v:.2f}": e for v, e in
                            grouped_rmse(test_prediction, test, speeds).items()},
@@ -348,7 +352,7 @@ def _finished_record(folder: Path, spec: RunSpec, key: str) -> dict | None:
     except (OSError, ValueError):
         return None
     done = (isinstance(record, dict) and record.get("key") == key
-            and (folder / f"{spec.name}.safetensors").exists())
+            and set(record) == set(RUN_FIELDS) and (folder / f"{spec.name}.safetensors").exists())
     return record if done else None
 
 
@@ -392,6 +396,7 @@ def summarise(records: list[dict]) -> dict[str, Any]:
     """A model summary (module docstring) of the records of one estimator × method."""
     test = [r["test_rmse"] for r in records]
     decode = [r["decode_rmse"] for r in records if r["decode_rmse"] is not None]
+    val_decode = [r["val_decode_rmse"] for r in records if r["val_decode_rmse"] is not None]
     return {
         "n_repeats": len(records),
         "test_rmse_mean": _mean(test),
@@ -401,6 +406,7 @@ def summarise(records: list[dict]) -> dict[str, Any]:
         "r_tv": _mean([(r["test_rmse"] - r["val_rmse"]) / r["val_rmse"] for r in records]),
         "decode_rmse": _mean(decode) if decode else None,
         "decode_rmse_sd": float(np.std(decode, ddof=1)) if len(decode) > 1 else None,
+        "val_decode_rmse": _mean(val_decode) if val_decode else None,
         "test_rmse_runs": test,
         "per_speed_rmse": _mean_dicts([r["per_speed_rmse"] for r in records]),
         "per_subject_rmse": _mean_dicts([r["per_subject_rmse"] for r in records]),

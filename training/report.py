@@ -148,7 +148,8 @@ def markdown(results: dict[str, Any], records: list[dict]) -> str:
         lines.append(f"| {estimator.upper()} | " + " | ".join(cells) + " |")
     lines += ["", "## Overfitting ratio R_tv = (RMSE_test − RMSE_val) / RMSE_val", "",
               "| estimator | method | train RMSE | val RMSE | test RMSE | R_tv | R_tv study (GRU) "
-              "| decode RMSE | collapsed repeats |", "|---|---|---|---|---|---|---|---|---|"]
+              "| decode RMSE val / test | collapsed repeats |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for estimator, methods in _ordered(models):
         for method in methods:
             s = models[estimator][method]
@@ -156,7 +157,8 @@ def markdown(results: dict[str, Any], records: list[dict]) -> str:
             lines.append(f"| {estimator.upper()} | {method} | {_number(s['train_rmse_mean'])} | "
                          f"{_number(s['val_rmse_mean'])} | {_number(s['test_rmse_mean'])} | "
                          f"{s['r_tv']:.3f} | {_number(study, 3)} | "
-                         f"{_number(s['decode_rmse'])} | {s['collapsed_runs'] or 'none'} |")
+                         f"{_number(s['val_decode_rmse'])} / {_number(s['decode_rmse'])} | "
+                         f"{s['collapsed_runs'] or 'none'} |")
     lines += ["", f"Study (GRU): train RMSE {STUDY['train_rmse'][0]} ± {STUDY['train_rmse'][1]}, "
               f"validation about {STUDY['val_rmse']}, decoding RMSE {STUDY['decode_rmse'][0]} ± "
               f"{STUDY['decode_rmse'][1]}; GMF 6.5 % better than b1 and 8.3 % better than b2.",

@@ -6,4 +6,5 @@
   `exosim/HipExo-v0`, `exosim/HipExoRandom-v0` and `exosim/HipExoStartStop-v0`.
 - `exosim.envs.dm_control_env.load()`: the same task as a dm_control `Environment` (dm_env).
 - `exosim.envs.policy.run_controller`: any registered `Controller` run as the policy.
+- `exosim.envs.check.check`: all of the above checked on one config (`exosim env-check`).
 """

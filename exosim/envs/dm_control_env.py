@@ -1,7 +1,7 @@
 """dm_control environment: the hip-exo task of `HipExoEnv` behind the dm_env interface.
 
 `load()` returns a `dm_control.rl.control.Environment` built from a `HipExoPhysics` and a
-`HipExoTask`, so agents written for dm_env (`reset()` / `step()` TimeSteps, `action_spec()`,
+`HipExoControlTask`, so agents written for dm_env (`reset()` / `step()` TimeSteps, `action_spec()`,
 `observation_spec()`) run it unchanged. Observation, reward and termination are those of
 `exosim.envs.task`, shared with the Gymnasium env; observations are its named parts
 in an OrderedDict (`hip_angle_rad`, `hip_velocity_rad_s`, `exo_torque_of_peak`, `body`) whose
@@ -49,7 +49,7 @@ class HipExoPhysics(dm_mujoco.Physics):
         simulation: the run being stepped.
         tick: what the last step produced (None before the first step of an episode).
 
-    Named accessors: `hip_angles()`, `exo_torque()`.
+    Named accessor: `hip_angles()`; the last tick's exo torque and powers are in `tick`.
     """
 
     def __init__(self, simulation: Simulation) -> None:
@@ -95,12 +95,8 @@ class HipExoPhysics(dm_mujoco.Physics):
         """True hip flexion angles (left, right), rad."""
         return self.named.data.qpos[["hip_flexion_l", "hip_flexion_r"]].copy()
 
-    def exo_torque(self) -> np.ndarray:
-        """Exo torque (left, right) applied over the last tick, Nm (zero before the first)."""
-        return np.zeros(2) if self.tick is None else self.tick.exo_torque_nm
 
-
-class HipExoTask(control.Task):
+class HipExoControlTask(control.Task):
     """The task of `exosim.envs.task` as a dm_control `Task`.
 
     Args:
@@ -162,6 +158,6 @@ def load(config: hip_task.TaskConfig | None = None,
     The physics starts on `config.sim`'s simulation; the random variant replaces it at the
     first reset.
     """
-    task = HipExoTask(config, random)
+    task = HipExoControlTask(config, random)
     physics = HipExoPhysics(Simulation(task.config.sim))
     return control.Environment(physics, task, control_timestep=task.config.control_period_s)

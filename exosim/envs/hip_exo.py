@@ -21,6 +21,9 @@ from exosim.envs.task import observation_names as task_observation_names
 from exosim.sim import SimConfig, Simulation
 from exosim.subject import Subject
 
+_CAMERA_DISTANCE_AZIMUTH_ELEVATION = (3.0, 90.0, -10.0)
+"""Rendering camera: m from the pelvis, and degrees (a side view, slightly from above)."""
+
 
 def _given(**values: Any) -> dict[str, Any]:
     """The keyword arguments that are not None (those a caller set)."""
@@ -63,8 +66,9 @@ class HipExoEnv(gym.Env):
     ±20 rad/s, the exo torque (the mean applied over the last tick) to ±1.
 
     ## Rewards
-    Per step, in W/kg: `reward_metabolic` = −(the person's positive joint power over the tick)
-    / body mass, the tick's rate of `exosim simulate`'s `metabolic_proxy_w_per_kg`; plus
+    Per step, in W/kg: `reward_metabolic` = −(the person's positive joint power at the tick's
+    start; sagittal hips, knees and ankles) / body mass, the tick's sample of `exosim simulate`'s
+    `metabolic_proxy_w_per_kg` (see `exosim.envs.task`); plus
     `reward_torque_rate` = −w Σ_side (Δτ / (R dt))² (Δτ: change of the applied exo torque since
     the last tick, R: the motor's rate limit, dt: the tick; at most 2w). Both are in `info`; they
     sum to the reward.
@@ -75,7 +79,8 @@ class HipExoEnv(gym.Env):
 
     ## Info
     `time_s`, `exo_torque_nm` (2,), `person_hip_power_w` (2,), `person_positive_power_w`,
-    `metabolic_proxy_w_per_kg`, `support_force_n` (3,), `unstable_reason` and the reward terms.
+    `person_positive_power_w_per_kg`, `support_force_n` (3,), `unstable_reason` and the reward
+    terms (units in the names).
 
     ## Arguments
     - `config`: the `SimConfig` of every episode (default `SimConfig()`; its controller is not
@@ -180,7 +185,7 @@ class HipExoEnv(gym.Env):
         camera = mujoco.MjvCamera()
         camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         camera.trackbodyid = model.body("pelvis").id
-        camera.distance, camera.azimuth, camera.elevation = 3.0, 90.0, -10.0
+        camera.distance, camera.azimuth, camera.elevation = _CAMERA_DISTANCE_AZIMUTH_ELEVATION
         self._renderer.update_scene(self.simulation.data, camera)
         return self._renderer.render()
 

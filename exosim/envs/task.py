@@ -13,11 +13,12 @@ The environments are thin adapters: everything that defines the task lives here,
   exo torque applied over the last tick / peak torque, and optionally q = [mass, height].
 - Reward (`reward_terms`), per control tick:
       r = -P+ / m  -  w · Σ_side (Δτ_side / (R dt))²
-  P+ (W) is the person's mean positive joint power over the tick, summed over the joints, and m
-  the body mass (kg): the tick's rate of the metabolic proxy that `exosim simulate` reports
-  (`metabolic_proxy_w_per_kg`). Δτ (Nm) is the change of the exo torque applied from one tick to
-  the next, R the motor's rate limit (Nm/s) and dt the control period (s): each ratio lies in
-  [-1, 1], so the penalty is bounded by 2w. w = `torque_rate_weight_w_per_kg` (W/kg).
+  P+ (W) is the person's positive joint power, Σ_joints max(τ ω, 0), over the sagittal hips, knees
+  and ankles at the tick's first physics step (`Tick.person_positive_power_w`), and m the body mass
+  (kg): the tick's sample of `exosim simulate`'s `metabolic_proxy_w_per_kg`. Δτ (Nm) is the
+  change of the exo torque applied from one tick to the next, R the motor's rate limit (Nm/s) and dt
+  the control period (s): each ratio lies in [-1, 1], so the penalty is bounded by 2w. w =
+  `torque_rate_weight_w_per_kg` (W/kg).
 - Termination: the tick was unstable (`Tick.unstable`); truncation: the protocol's end.
 """
 
@@ -116,8 +117,9 @@ def _clipped_normal(rng: np.random.Generator, mean: float, sd: float) -> float:
 def draw_speed(rng: np.random.Generator, speed_range_m_s: tuple[float, float]) -> float:
     """A speed on the 0.05 m/s grid inside `speed_range_m_s`, uniformly, m/s."""
     low, high = speed_range_m_s
-    grid = np.arange(math.ceil(low / _SPEED_STEP_M_S - 1e-9),
-                     math.floor(high / _SPEED_STEP_M_S + 1e-9) + 1) * _SPEED_STEP_M_S
+    slack = 1e-9  # grid steps: a bound on the grid counts despite rounding
+    grid = np.arange(math.ceil(low / _SPEED_STEP_M_S - slack),
+                     math.floor(high / _SPEED_STEP_M_S + slack) + 1) * _SPEED_STEP_M_S
     if grid.size == 0:  # a range narrower than the grid step: its middle
         return (low + high) / 2
     return round(float(rng.choice(grid)), 2)
@@ -283,8 +285,8 @@ class HipExoTask:
             "exo_torque_nm": tick.exo_torque_nm,
             "person_hip_power_w": tick.person_hip_power_w,
             "person_positive_power_w": tick.person_positive_power_w,
-            "metabolic_proxy_w_per_kg": tick.person_positive_power_w
-                                        / self.sim_config.subject.mass_kg,
+            "person_positive_power_w_per_kg": tick.person_positive_power_w
+                                              / self.sim_config.subject.mass_kg,
             "support_force_n": tick.support_force_n,
             "unstable_reason": tick.reason,
             **terms.as_info(),

@@ -1,0 +1,546 @@
+"""Assistance search: per speed, the controller parameters that lower the person's effort most.
+
+For each speed and controller a grid over two parameters (`SPACES`): the mid level's (k, delta)
+of tau = lowpass(k · M_hat(t − delta)) for `gmf` and `oracle`, (kappa, delta_t) of delayed-output
+feedback for `dof`. Every grid point is one closed-loop assist-on run (`exosim.sim.simulate`),
+compared with the assist-off run of the same person, speed, seed and duration:
+
+    reduction = 100 (1 − proxy_on / proxy_off) %   of `metabolic_proxy_w_per_kg`
+
+(positive: the assistance saves the person positive joint work). `refine` rounds add a 3 × 3
+grid of half the previous step around the best point so far (within the searched span, delays
+on whole control ticks). The reference point (the study's k = 0.15, delta = 0.3 s; dof's
+defaults) is always run too. The study found its delay by trial on people; this finds the best
+one in simulation, for the simulation's person: `exosim.sim`'s human model takes the applied exo
+torque off its own hip torque at once and never changes its gait, so a larger well-timed
+assistance always saves more, and the gain's optimum lies at the edge of any grid that stays
+within the motors' peak torque; the delay's optimum is the finding.
+
+The output folder (every file written atomically; restarted, the search skips finished cells,
+keyed by the SHA-256 of the run's config, so a changed simulation or new weights need a new
+folder):
+
+| path | what |
+|---|---|
+| `search.json` | the last search's config |
+| `cells/<key>.json` | one finished run: its config and `exosim.sweep.CellResult` |
+| `tuning.csv` | one row per cell (assist-off and every assist-on point) |
+| `summary.md` | per controller and speed: the best point beside the reference point |
+| `heatmap_<speed>.png` | the reduction over the grid, a panel per controller |
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import traceback
+from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exosim.control import make_controller
+from exosim.executors import Executor, LocalExecutor
+from exosim.gait import GaitFamily, gait_family
+from exosim.io import write_json_atomic
+from exosim.protocols import SPEED_RANGE_M_S
+from exosim.sim import METRIC_KEYS, SimConfig, simulate
+from exosim.subject import DEFAULT_SUBJECT, Subject
+from exosim.sweep import CYCLE_BINS, NO_CONTROLLER, CellResult, gait_cycle_mean
+
+FORMAT = "exosim-assistance"
+FORMAT_VERSION = 1
+CELLS_DIR = "cells"
+CONFIG_FILE = "search.json"
+DEFAULT_SECONDS = 10.0
+"""Per cell, s: 8 s measured after the settling time, about 7 strides at 1.25 m/s."""
+MAX_VALUES = 100
+"""Most values per searched parameter."""
+STAGES = ("grid", "refine", "reference")
+PROXY = "metabolic_proxy_w_per_kg"
+_DECIMALS = 6  # grid values are rounded to 1e-6, so that 0.05 * 3 is 0.15
+_FINISHED = ("ok", "failed")
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """The two parameters searched for a family of controllers: a gain and a delay.
+
+    Attributes:
+        gain_param: the controller's keyword for the gain ("gain_k" or "kappa_nm").
+        gain_name, gain_unit, gain_option: its symbol, unit ("" or "Nm") and CLI option.
+        delay_name, delay_option: the delay's symbol and CLI option (keyword "delay_s", s).
+        default_gains, default_delays: the default grids (`parse_values` text).
+        reference: the (gain, delay) run beside the grid; `reference_name` names it.
+    """
+
+    gain_param: str
+    gain_name: str
+    gain_unit: str
+    gain_option: str
+    delay_name: str
+    delay_option: str
+    default_gains: str
+    default_delays: str
+    reference: tuple[float, float]
+    reference_name: str
+
+    @property
+    def gain_label(self) -> str:
+        return self.gain_name + (f", {self.gain_unit}" if self.gain_unit else "")
+
+    @property
+    def delay_label(self) -> str:
+        return f"{self.delay_name}, s"
+
+    def describe(self, gain: float, delay_s: float) -> str:
+        """E.g. "k = 0.15, delta = 0.3 s"."""
+        unit = f" {self.gain_unit}" if self.gain_unit else ""
+        return f"{self.gain_name} = {gain:g}{unit}, {self.delay_name} = {delay_s:g} s"
+
+
+MID_LEVEL = SearchSpace("gain_k", "k", "", "--k", "delta", "--delta", "0:0.3:0.05",
+                        "0:0.5:0.1", (0.15, 0.3), "study")
+"""`controllers.midlevel.AssistanceParams`: assistance ratio k and delay delta."""
+DELAYED_OUTPUT_FEEDBACK = SearchSpace("kappa_nm", "kappa", "Nm", "--kappa", "delta_t", "--delay",
+                                      "0:20:5", "0:0.5:0.1", (10.0, 0.25), "default")
+"""`controllers.dof.DelayedOutputFeedback`: feedback gain kappa and delay delta_t."""
+SPACES = {"gmf": MID_LEVEL, "oracle": MID_LEVEL, "dof": DELAYED_OUTPUT_FEEDBACK}
+"""Controllers the search knows, by registered name."""
+
+
+# --- the grid ---------------------------------------------------------------------------------
+def parse_values(text: str, option: str) -> tuple[float, ...]:
+    """Values from "start:stop:step" (stop included when the steps reach it), a comma-separated
+    list, or both ("0:0.2:0.1,0.5"), rounded to 1e-6, ascending.
+
+    Raises:
+        ValueError: naming `option` and the bad item: not numbers, not finite, step <= 0, start
+            above stop, a repeated value, or more than `MAX_VALUES` values.
+    """
+    values: list[float] = []
+    for item in text.split(","):
+        try:
+            numbers = [float(part) for part in item.strip().split(":")]
+        except ValueError:
+            numbers = []
+        if len(numbers) not in (1, 3) or not all(map(math.isfinite, numbers)):
+            raise ValueError(f"{option} item {item!r} must be a finite number or "
+                             f"start:stop:step (e.g. 0:0.3:0.05)")
+        if len(numbers) == 1:
+            values.append(round(numbers[0], _DECIMALS))
+            continue
+        start, stop, step = numbers
+        if step <= 0:
+            raise ValueError(f"{option} item {item!r}: step {step:g} must be > 0")
+        if start > stop:
+            raise ValueError(f"{option} item {item!r}: start {start:g} is above stop {stop:g}")
+        n = math.floor((stop - start) / step + 1e-9) + 1
+        if n + len(values) > MAX_VALUES:
+            raise ValueError(f"{option} {text!r} gives more than {MAX_VALUES} values; use a "
+                             f"coarser step (and --refine)")
+        values.extend(round(start + i * step, _DECIMALS) for i in range(n))
+    repeated = sorted({v for v in values if values.count(v) > 1})
+    if repeated:
+        raise ValueError(f"{option} {text!r} repeats {', '.join(f'{v:g}' for v in repeated)}")
+    if len(values) > MAX_VALUES:
+        raise ValueError(f"{option} {text!r} gives {len(values)} values; at most {MAX_VALUES}")
+    return tuple(sorted(values))
+
+
+_GRID_FIELDS = ("k_values", "delta_values_s", "kappa_values_nm", "delta_t_values_s")
+
+
+def _control_period_s() -> float:
+    return 1.0 / SimConfig.control_rate_hz
+
+
+def _on_ticks(delay_s: float) -> bool:
+    ticks = delay_s / _control_period_s()
+    return abs(ticks - round(ticks)) < 1e-6
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """One assistance search.
+
+    Attributes:
+        controllers: registered names, each in `SPACES`, distinct.
+        speeds_m_s: belt speeds, m/s, each in [0.5, 1.85], distinct.
+        k_values, delta_values_s: the gmf/oracle grid (k; delta, s), each non-empty, distinct
+            (stored sorted).
+        kappa_values_nm, delta_t_values_s: the dof grid (kappa, Nm; delta_t, s), the same.
+        seconds: duration of each run, s, more than the settling time (2 s).
+        refine: rounds of refinement around the best point, >= 0.
+        subject: the person (its seed picks the gait style); seed: seeds each run.
+
+    Delays must be whole control ticks (0.01 s at 100 Hz: the controllers round them). Every
+    controller is built at the corners of its grid, so values it refuses (|k| > 1, a negative
+    delay, missing GMF weights) raise ValueError here, before any run.
+    """
+
+    controllers: tuple[str, ...] = ("oracle",)
+    speeds_m_s: tuple[float, ...] = (1.25,)
+    k_values: tuple[float, ...] = parse_values(MID_LEVEL.default_gains, "--k")
+    delta_values_s: tuple[float, ...] = parse_values(MID_LEVEL.default_delays, "--delta")
+    kappa_values_nm: tuple[float, ...] = parse_values(DELAYED_OUTPUT_FEEDBACK.default_gains,
+                                                      "--kappa")
+    delta_t_values_s: tuple[float, ...] = parse_values(DELAYED_OUTPUT_FEEDBACK.default_delays,
+                                                       "--delay")
+    seconds: float = DEFAULT_SECONDS
+    refine: int = 0
+    subject: Subject = DEFAULT_SUBJECT
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("controllers", "speeds_m_s"):
+            values = tuple(getattr(self, name))
+            if not values or len(set(values)) < len(values):
+                raise ValueError(f"SearchConfig.{name} = {values!r} must be non-empty and "
+                                 f"distinct")
+            object.__setattr__(self, name, values)
+        unknown = [c for c in self.controllers if c not in SPACES]
+        if unknown:
+            raise ValueError(f"SearchConfig.controllers: {unknown} cannot be searched; allowed: "
+                             f"{', '.join(SPACES)}")
+        low, high = SPEED_RANGE_M_S
+        bad = [v for v in self.speeds_m_s if not low <= v <= high]
+        if bad:
+            raise ValueError(f"SearchConfig.speeds_m_s: {bad} outside [{low}, {high}] m/s")
+        object.__setattr__(self, "speeds_m_s",
+                           tuple(round(float(v), _DECIMALS) for v in self.speeds_m_s))
+        settle_s = SimConfig.settle_s
+        if not self.seconds > settle_s:  # also rejects NaN
+            raise ValueError(f"SearchConfig.seconds = {self.seconds!r} s must exceed the "
+                             f"simulation's settling time, {settle_s:g} s")
+        if isinstance(self.refine, bool) or not isinstance(self.refine, int) or self.refine < 0:
+            raise ValueError(f"SearchConfig.refine = {self.refine!r} must be an integer >= 0")
+        for name in _GRID_FIELDS:
+            values = [round(float(v), _DECIMALS) for v in getattr(self, name)]
+            if not values or not all(map(math.isfinite, values)) \
+                    or len(set(values)) < len(values):
+                raise ValueError(f"SearchConfig.{name} = {getattr(self, name)!r} must be "
+                                 f"non-empty, finite and distinct")
+            object.__setattr__(self, name, tuple(sorted(values)))
+        for space, _, delays in {(SPACES[c], *self._grid_fields(SPACES[c]))
+                                 for c in self.controllers}:
+            off_tick = [d for d in delays if not _on_ticks(d)]
+            if off_tick:
+                raise ValueError(f"{space.delay_option}: {off_tick} s are not whole control "
+                                 f"ticks ({_control_period_s():g} s at "
+                                 f"{SimConfig.control_rate_hz:g} Hz)")
+        for controller in self.controllers:
+            self._check_accepted(controller)
+
+    def _grid_fields(self, space: SearchSpace) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        if space is MID_LEVEL:
+            return self.k_values, self.delta_values_s
+        return self.kappa_values_nm, self.delta_t_values_s
+
+    def grid(self, controller: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(gains, delays in s) searched for `controller`."""
+        return self._grid_fields(SPACES[controller])
+
+    def _check_accepted(self, controller: str) -> None:
+        """Builds `controller` at the grid's corners (its own checks are intervals)."""
+        space = SPACES[controller]
+        gains, delays = self.grid(controller)
+        for gain in {gains[0], gains[-1]}:
+            for delay in {delays[0], delays[-1]}:
+                try:
+                    make_controller(controller, **{space.gain_param: gain, "delay_s": delay})
+                except Exception as error:
+                    raise ValueError(
+                        f"{space.gain_option} / {space.delay_option}: controller {controller!r} "
+                        f"refuses {space.describe(gain, delay)}: {type(error).__name__}: "
+                        f"{error}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """What `search.json` holds."""
+        return {"format": FORMAT, "format_version": FORMAT_VERSION, **asdict(self),
+                "subject": {**asdict(self.subject), "name": self.subject.label}}
+
+
+# --- cells ------------------------------------------------------------------------------------
+def assist_off_config(config: SearchConfig, speed_m_s: float) -> SimConfig:
+    """The assist-off run every assist-on point at `speed_m_s` is compared with."""
+    return SimConfig(subject=config.subject, speed_m_s=speed_m_s, seconds=config.seconds,
+                     condition="assist-off", controller=NO_CONTROLLER, seed=config.seed)
+
+
+def assist_on_config(config: SearchConfig, controller: str, speed_m_s: float, gain: float,
+                     delay_s: float) -> SimConfig:
+    """The run of one grid point."""
+    return SimConfig(subject=config.subject, speed_m_s=speed_m_s, seconds=config.seconds,
+                     condition="assist-on", controller=controller,
+                     controller_params=((SPACES[controller].gain_param, gain),
+                                        ("delay_s", delay_s)),
+                     seed=config.seed)
+
+
+def _identity(run: SimConfig) -> dict[str, Any]:
+    """What makes a run: its config without the person's name."""
+    identity = run.to_dict()
+    del identity["subject"]["name"]
+    return identity
+
+
+def cell_key(run: SimConfig) -> str:
+    """16 hex digits of the SHA-256 of the run's config (but the person's name): the cell's
+    file name."""
+    text = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION,
+                       "run": _identity(run)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def grid_points(config: SearchConfig, controller: str) -> dict[tuple[float, float], str]:
+    """The (gain, delay) points run first and their stage: the grid ("grid"), then the
+    reference point ("reference") unless it is on the grid."""
+    gains, delays = config.grid(controller)
+    points = {(g, d): "grid" for g in gains for d in delays}
+    return points | {p: "reference" for p in [SPACES[controller].reference] if p not in points}
+
+
+def refinement(best: tuple[float, float], steps: tuple[float, float],
+               span: tuple[tuple[float, float], tuple[float, float]],
+               ) -> list[tuple[float, float]]:
+    """The 3 × 3 points best ± step (gain, delay) within `span` ((low, high) per parameter),
+    delays rounded to whole control ticks, without `best` itself and without repeats.
+
+    A step of 0 (a parameter with one value) keeps that parameter at the best value."""
+    axes = []
+    for value, step, (low, high) in zip(best, steps, span, strict=True):
+        axes.append(sorted({round(min(max(value + s * step, low), high), _DECIMALS)
+                            for s in (-1, 0, 1)}))
+    period = _control_period_s()
+    delays = sorted({round(round(d / period) * period, _DECIMALS) for d in axes[1]})
+    return [(g, d) for g in axes[0] for d in delays if (g, d) != best]
+
+
+def _step(values: tuple[float, ...]) -> float:
+    """Smallest spacing of sorted `values`; 0 for one value."""
+    return float(np.diff(values).min()) if len(values) > 1 else 0.0
+
+
+@lru_cache(maxsize=16)
+def _cached_family(subject: Subject, speed_m_s: float) -> GaitFamily:
+    return gait_family(subject, (speed_m_s,))
+
+
+def make_family(item: tuple[Subject, float]) -> GaitFamily:
+    """The gait family of (person, speed), synthesised once per process (a few s); a plain
+    function, as executors (Ray) need."""
+    return _cached_family(*item)
+
+
+def run_cell(item: tuple[SimConfig, GaitFamily]) -> CellResult:
+    """Simulates one run on its speed's gait family; an exception becomes status "error"."""
+    run, family = item
+    start = time.perf_counter()
+    try:
+        result = simulate(run, family=family)
+    except Exception as error:  # recorded with the cell; the search goes on
+        where = traceback.extract_tb(error.__traceback__)[-1]
+        return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}"
+                                   f":{where.lineno})", time.perf_counter() - start,
+                          dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
+    keep = result.time_s >= run.settle_s
+    return CellResult(result.status, result.error, time.perf_counter() - start,
+                      dict(result.metrics),
+                      gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]))
+
+
+def _load(folder: Path, run: SimConfig) -> CellResult | None:
+    """The stored result of `run` when finished ("ok" or "failed"), else None."""
+    try:
+        data = json.loads((folder / CELLS_DIR / f"{cell_key(run)}.json").read_text("utf-8"))
+        if data["key"] != cell_key(run) or data["run"] != _identity(run):
+            return None
+        result = CellResult.from_dict(data["result"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return result if result.status in _FINISHED else None
+
+
+def _store(folder: Path, run: SimConfig, result: CellResult) -> None:
+    key = cell_key(run)
+    write_json_atomic(folder / CELLS_DIR / f"{key}.json", {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "key": key, "run": _identity(run),
+        "result": result.to_dict()})
+
+
+# --- results ----------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Point:
+    """One assist-on run of the search and its reduction vs assist-off.
+
+    Attributes:
+        controller, speed_m_s (m/s), gain (k, or kappa in Nm), delay_s (s), stage (`STAGES`).
+        result: the run's `CellResult`.
+        off_proxy_w_per_kg: the matching assist-off run's proxy, W/kg (NaN unless it is ok).
+    """
+
+    controller: str
+    speed_m_s: float
+    gain: float
+    delay_s: float
+    stage: str
+    result: CellResult
+    off_proxy_w_per_kg: float
+
+    @property
+    def proxy_w_per_kg(self) -> float:
+        return self.result.metrics[PROXY] if self.result.status == "ok" else math.nan
+
+    @property
+    def reduction_w_per_kg(self) -> float:
+        return self.off_proxy_w_per_kg - self.proxy_w_per_kg
+
+    @property
+    def reduction_pct(self) -> float:
+        """100 (1 − on / off) %; NaN unless both runs are ok."""
+        return 100.0 * self.reduction_w_per_kg / self.off_proxy_w_per_kg
+
+
+@dataclass(frozen=True, eq=False)
+class SearchOutcome:
+    """A finished `run_search`.
+
+    Attributes:
+        folder, config: where and what.
+        off: speed → the assist-off `CellResult`.
+        points: every assist-on point, by controller, speed, stage.
+        ran, skipped: cells run now and cells found finished; wall_s: this call's time, s.
+    """
+
+    folder: Path
+    config: SearchConfig
+    off: dict[float, CellResult]
+    points: tuple[Point, ...]
+    ran: int
+    skipped: int
+    wall_s: float
+
+    def at(self, controller: str, speed_m_s: float) -> list[Point]:
+        """The points of one controller at one speed."""
+        return [p for p in self.points
+                if p.controller == controller and p.speed_m_s == speed_m_s]
+
+    def best(self, controller: str, speed_m_s: float) -> Point | None:
+        """The point with the largest reduction (None when no point is ok)."""
+        ok = [p for p in self.at(controller, speed_m_s) if math.isfinite(p.reduction_pct)]
+        return max(ok, key=lambda p: p.reduction_pct) if ok else None
+
+    def reference(self, controller: str, speed_m_s: float) -> Point:
+        """The reference point (`SearchSpace.reference`)."""
+        wanted = SPACES[controller].reference
+        return next(p for p in self.at(controller, speed_m_s) if (p.gain, p.delay_s) == wanted)
+
+
+# --- the search -------------------------------------------------------------------------------
+@dataclass
+class _Cells:
+    """The search's runs so far, by cell key, and how many ran or were found."""
+
+    folder: Path
+    subject: Subject
+    executor: Executor
+    progress: bool
+    results: dict[str, CellResult]
+    ran: int = 0
+    skipped: int = 0
+
+    def run(self, runs: list[SimConfig], stage: str) -> None:
+        """Loads or simulates every run of `runs` not yet in `results`."""
+        from tqdm import tqdm
+
+        todo: dict[str, SimConfig] = {}
+        for run in runs:
+            key = cell_key(run)
+            if key in self.results or key in todo:
+                continue
+            stored = _load(self.folder, run)
+            if stored is None:
+                todo[key] = run
+            else:
+                self.results[key] = stored
+                self.skipped += 1
+        if not todo:
+            return
+        wanted = sorted({run.speed_m_s for run in todo.values()})
+        families = {speed: family for (_, speed), family in self.executor.map_unordered(
+            make_family, [(self.subject, speed) for speed in wanted])}
+        items = [(run, families[run.speed_m_s]) for run in todo.values()]
+        with tqdm(total=len(items), unit="cell", desc=f"search ({stage})",
+                  disable=not self.progress) as bar:
+            for (run, _), result in self.executor.map_unordered(run_cell, items):
+                _store(self.folder, run, result)
+                self.results[cell_key(run)] = result
+                self.ran += 1
+                bar.update()
+
+
+def _outcome(config: SearchConfig, cells: _Cells,
+             stages: dict[tuple[str, float, float, float], str], start: float) -> SearchOutcome:
+    off = {v: cells.results[cell_key(assist_off_config(config, v))] for v in config.speeds_m_s}
+    off_proxy = {v: r.metrics[PROXY] if r.status == "ok" else math.nan for v, r in off.items()}
+    points = tuple(
+        Point(c, v, g, d, stage, cells.results[cell_key(assist_on_config(config, c, v, g, d))],
+              off_proxy[v])
+        for (c, v, g, d), stage in stages.items())
+    return SearchOutcome(cells.folder, config, off, points, cells.ran, cells.skipped,
+                         time.perf_counter() - start)
+
+
+def run_search(config: SearchConfig, folder: str | Path, executor: Executor | None = None,
+               progress: bool = True) -> SearchOutcome:
+    """Runs the search (the module docstring) into `folder`, resuming there.
+
+    Args:
+        executor: where runs go (default `LocalExecutor()`: one process per core); each speed's
+            gait family is synthesised once, on the executor too, and sent with its runs.
+        progress: progress bars, one step per run.
+
+    Raises:
+        ValueError: `folder` is a file.
+    """
+    start = time.perf_counter()
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--out {folder} is a file; give a folder")
+    write_json_atomic(folder / CONFIG_FILE, config.to_dict())
+    cells = _Cells(folder, config.subject, executor or LocalExecutor(), progress, {})
+    stages: dict[tuple[str, float, float, float], str] = {}
+    for controller in config.controllers:
+        for speed in config.speeds_m_s:
+            for point, stage in grid_points(config, controller).items():
+                stages[(controller, speed, *point)] = stage
+    runs = [assist_off_config(config, v) for v in config.speeds_m_s]
+    runs += [assist_on_config(config, *key) for key in stages]
+    cells.run(runs, "grid")
+    for round_ in range(1, config.refine + 1):
+        outcome = _outcome(config, cells, stages, start)
+        new = []
+        for controller in config.controllers:
+            gains, delays = config.grid(controller)
+            steps = (_step(gains) / 2**round_, _step(delays) / 2**round_)
+            span = ((gains[0], gains[-1]), (delays[0], delays[-1]))
+            for speed in config.speeds_m_s:
+                best = outcome.best(controller, speed)
+                if best is None:
+                    continue
+                for point in refinement((best.gain, best.delay_s), steps, span):
+                    key = (controller, speed, *point)
+                    if key not in stages:
+                        stages[key] = "refine"
+                        new.append(assist_on_config(config, *key))
+        cells.run(new, f"refine {round_}")
+    from exosim.assistance_report import write_report
+
+    outcome = replace(_outcome(config, cells, stages, start), wall_s=time.perf_counter() - start)
+    write_report(outcome)
+    return outcome
