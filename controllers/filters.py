@@ -27,7 +27,7 @@ class ScalarLowPass:
 
     def __init__(self, cutoff_hz: float, rate_hz: float, n: int = 2) -> None:
         self.b, self.a = butterworth_lowpass(cutoff_hz, rate_hz)
-        (self._b0, self._b1, self._b2), (_, self._a1, self._a2) = self.b.tolist(), self.a.tolist()
+        self._coefficients = (*self.b.tolist(), *self.a[1:].tolist())  # b0, b1, b2, a1, a2
         self._zi = lfilter_zi(self.b, self.a).tolist()  # steady state for a unit input
         self._n = n
         self.reset()
@@ -42,11 +42,11 @@ class ScalarLowPass:
 
     def step(self, x: Sequence[float]) -> list[float]:
         """Filtered values (n) of this tick's inputs `x` (n)."""
-        z0, z1, out = self._z0, self._z1, []
+        (b0, b1, b2, a1, a2), z0, z1, out = self._coefficients, self._z0, self._z1, []
         for j, value in enumerate(x):
-            y = z0[j] + self._b0 * value
-            z0[j] = z1[j] + value * self._b1 - y * self._a1
-            z1[j] = value * self._b2 - y * self._a2
+            y = z0[j] + b0 * value
+            z0[j] = z1[j] + value * b1 - y * a1
+            z1[j] = value * b2 - y * a2
             out.append(y)
         return out
 

@@ -11,7 +11,7 @@ h = 0 and reads the last hidden state. A controller has two ways to follow that:
 - "exact" (default): `window` hidden states per leg, started one tick apart; each tick steps them
   all with the new sample, outputs the one that has now seen exactly `window` samples and restarts
   it from h = 0. The output equals the windowed model at every tick (to float rounding); cost
-  O(window) per tick, but as one batched matrix product (2·window rows).
+  O(window) per tick, but as one matrix product (window rows, both legs side by side).
 - "streaming": one hidden state per leg carried forever, O(1) per tick. Identical to the windowed
   model for the first `window` ticks (both start from h = 0), then it differs by how much the
   GRU still remembers of what came before the window: it is the model run on an ever longer
@@ -23,10 +23,11 @@ How far "streaming" strays is a property of the trained weights (how fast the GR
 0.5 s: the output over the last 50 samples differs from that over the whole history by 3e-10
 (gmf) and 3e-4 (gmf_invertible), over the last 100 by 5e-17 and 5e-8; max |streaming − exact|
 of M_hat was 4e-15 and 7e-7 Nm/kg, both on held-out synthetic subjects and on OpenSim subject01's
-real hip angles resampled to 100 Hz. Cost per tick (numpy, this 2-core machine): exact 95 µs,
-streaming 21 µs; a whole `GMFController.step` (median) 160 µs and 90 µs with gmf weights, 215 µs
-and 125 µs with gmf_invertible ones (its decoder runs the conditioner twice): the budget at
-100 Hz is 10 ms.
+real hip angles resampled to 100 Hz. Cost per tick (numpy, this shared 2-core machine, best of
+interleaved runs, `exosim bench --only controller estimation`): exact 78 µs, streaming 6 µs
+(before the fused product: 93 and 20); a whole `GMFController.step` 92 µs and 19 µs, with gmf
+and gmf_invertible weights alike now that the decoder runs as linear pieces (before: 246 and
+120 µs with gmf weights, 203 and 129 µs with gmf_invertible ones): the budget at 100 Hz is 10 ms.
 "exact" stays the default: it needs no such check for new weights.
 """
 
@@ -39,11 +40,11 @@ from itertools import pairwise
 
 import numpy as np
 
-from controllers.weights import MIRROR, Weights
+from controllers.weights import CHANNELS, MIRROR, Weights
 
 MODES = ("exact", "streaming")
-N_INPUTS = 6
-"""Estimator inputs per leg (`controllers.weights.CHANNELS`)."""
+N_INPUTS = len(CHANNELS)
+"""Estimator inputs per leg."""
 
 
 def _leaky_relu(x: np.ndarray, slope: float) -> np.ndarray:

@@ -383,7 +383,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
           f"{len(config.speeds_m_s)} speeds x {len(conditions)} conditions, "
           f"{config.seconds:g} s each) on {args.executor} into {args.out}", file=sys.stderr,
           flush=True)
-    outcome = run_sweep(config, args.out, executor, record=args.record)
+    record = (args.record == "all") if args.record in (None, "all") else parse_speeds(args.record)
+    outcome = run_sweep(config, args.out, executor, record=record)
     rows = [(COMPARISON_NAMES[pair], f"{change:+.1f} %", f"{STUDY_CHANGES_PCT[pair]:+.1f} %")
             for pair, change in sweep_arrays(outcome).overall_changes_pct().items()
             if set(pair) <= set(conditions)]
@@ -659,8 +660,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default: start a local Ray instance of --workers CPUs)")
     sweep.add_argument("--workers", type=int,
                        help="processes or local Ray CPUs (default: one per core)")
-    sweep.add_argument("--record", action="store_true",
-                       help="also write each cell's Rerun recording to DIR/recordings/")
+    sweep.add_argument("--record", nargs="?", const="all", metavar="SPEEDS",
+                       help="also write Rerun recordings to DIR/recordings/: of every cell, or "
+                            "of the cells at SPEEDS (as --speeds, e.g. 1.25)")
     sweep.add_argument("--out", type=Path, required=True,
                        help="sweep folder (DIR); a restarted sweep resumes there")
     sweep.set_defaults(func=cmd_sweep)

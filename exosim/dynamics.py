@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, HumanoidModel
-from exosim.trajectory import Trajectory
+from exosim.trajectory import PELVIS_ROTATION, Trajectory, pelvis_matrix
 
 G = 9.81
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
@@ -102,24 +102,22 @@ class _InversePass:
 
     Attributes:
         qfrc: (T, nv) generalised forces the motion needs (`mj_inverse`'s qfrc_inverse).
-        body_pos: (T, nbody, 3) body frame origins, world frame, m.
-        body_mat: (T, nbody, 3, 3) body frame orientations (body to world).
+        site_pos: (T, nsite, 3) site positions, world frame, m.
         cdof: (T, nv, 6) each degree of freedom's motion (rotation; translation of the point at
             `com`), world axes: J^T [moment about `com`; force] is a wrench's generalised force.
         com: (T, 3) centre of mass of the pelvis subtree (the person), m.
     """
 
     qfrc: np.ndarray
-    body_pos: np.ndarray
-    body_mat: np.ndarray
+    site_pos: np.ndarray
     cdof: np.ndarray
     com: np.ndarray
 
 
 def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
                   pelvis: int) -> _InversePass:
-    """`mj_inverse` sample by sample on `model` (constraints disabled), with the body frames and
-    the degrees of freedom's motions about the centre of mass of `pelvis`, the root body.
+    """`mj_inverse` sample by sample on `model` (constraints disabled), with the sites and the
+    degrees of freedom's motions about the centre of mass of `pelvis`, the root body.
 
     Each sample runs only the stages inverse dynamics reads — `mj_kinematics`, `mj_comPos`,
     `mj_comVel`, `mj_passive`, then recursive Newton-Euler with the accelerations (`mj_rne`),
@@ -135,27 +133,25 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
                          f"armature is not in RNE); this one has {model.ntendon} tendons and "
                          f"{model.nflex} flexes")
     n = len(qpos)
-    out = _InversePass(qfrc=np.empty((n, model.nv)), body_pos=np.empty((n, model.nbody, 3)),
-                       body_mat=np.empty((n, model.nbody, 3, 3)),
+    out = _InversePass(qfrc=np.empty((n, model.nv)), site_pos=np.empty((n, model.nsite, 3)),
                        cdof=np.empty((n, model.nv, 6)), com=np.empty((n, 3)))
     passive = np.empty((n, model.nv))
     data = mujoco.MjData(model)
     # Views into MjData, fetched once (each attribute access builds a new array object).
     d_qpos, d_qvel, d_qacc, d_passive = data.qpos, data.qvel, data.qacc, data.qfrc_passive
-    d_pos, d_mat = data.xpos, data.xmat.reshape(-1, 3, 3)
-    d_cdof, d_com = data.cdof, data.subtree_com[pelvis]
+    d_site, d_cdof, d_com = data.site_xpos, data.cdof, data.subtree_com[pelvis]
     kinematics, com_pos, com_vel = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel
     passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
-    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.body_pos, out.body_mat, out.cdof,
-               out.com, strict=True)
-    for q, v, a, qfrc, pas, pos, mat, cdof, com in rows:
+    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.site_pos, out.cdof, out.com,
+               strict=True)
+    for q, v, a, qfrc, pas, site, cdof, com in rows:
         d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
         kinematics(model, data)
         com_pos(model, data)
         com_vel(model, data)
         passive_forces(model, data)
         rne(model, data, 1, qfrc)
-        pas[:], pos[:], mat[:], cdof[:], com[:] = d_passive, d_pos, d_mat, d_cdof, d_com
+        pas[:], site[:], cdof[:], com[:] = d_passive, d_site, d_cdof, d_com
     out.qfrc[:] += model.dof_armature * qacc - passive
     return out
 
@@ -270,24 +266,22 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     n = len(trajectory)
     hinge_ids = np.array([model.joint(j).id for j in HINGE_JOINTS])
     hinge_dofs = model.jnt_dofadr[hinge_ids]
-    feet = [model.body(f"foot_{s}").id for s in SIDES]
     pelvis = model.body("pelvis").id
-    root_dof = model.joint("root").dofadr[0]
+    root_qpos, root_dof = model.joint("root").qposadr[0], model.joint("root").dofadr[0]
     assert model.body_rootid[pelvis] == pelvis  # the person hangs from the world by the pelvis
     found = _inverse_pass(model, qpos, qvel, qacc, pelvis)
     qfrc, com = found.qfrc, found.com
-    foot_pos, foot_mat = found.body_pos[:, feet], found.body_mat[:, feet]
-    pelvis_pos, pelvis_mat = found.body_pos[:, pelvis], found.body_mat[:, pelvis]
+    # The free joint sets the pelvis frame: the trajectory's own.
+    pelvis_pos = qpos[:, root_qpos:root_qpos + 3]
+    pelvis_mat = pelvis_matrix(*(trajectory.coordinate(c) for c in PELVIS_ROTATION))
 
     # Total external wrench: force, and moment about the world origin.
     force = qfrc[:, root_dof:root_dof + 3]
     moment_pelvis = np.einsum("tij,tj->ti", pelvis_mat, qfrc[:, root_dof + 3:root_dof + 6])
     moment = moment_pelvis + np.cross(pelvis_pos, force)
 
-    heel = np.stack([foot_pos[:, k] + np.einsum("tij,j->ti", foot_mat[:, k], built.model.site(
-        f"sole_heel_{s}").pos) for k, s in enumerate(SIDES)], 1)
-    toe = np.stack([foot_pos[:, k] + np.einsum("tij,j->ti", foot_mat[:, k], built.model.site(
-        f"sole_toe_{s}").pos) for k, s in enumerate(SIDES)], 1)
+    heel = found.site_pos[:, [model.site(f"sole_heel_{s}").id for s in SIDES]]  # (T, 2, 3)
+    toe = found.site_pos[:, [model.site(f"sole_toe_{s}").id for s in SIDES]]
     progress = stance_progress(trajectory.stance)
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
     prior = heel + along[..., None] * (toe - heel)  # (T, 2, 3)
@@ -335,7 +329,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     legs = np.array([[HINGE_JOINTS.index(f"{j}_{s}") for j in LEG_JOINTS] for s in SIDES])
     wrench = np.concatenate([np.cross(cop3 - com[:, None], foot_force)
                              + free[..., None] * vertical, foot_force], -1)  # (T, side, 6)
-    moments[:, legs] -= np.sum(found.cdof[:, hinge_dofs[legs]] * wrench[:, :, None], -1)
+    moments[:, legs] -= np.einsum("tsjk,tsk->tsj", found.cdof[:, hinge_dofs[legs]], wrench)
     velocity = qvel[:, hinge_dofs]
     loaded = shares > 0
     cop3 = np.where(loaded[..., None], cop3, np.nan)

@@ -3,7 +3,8 @@
 Encoder reading = quantise(true angle `encoder_delay_s` ago + white noise), or NaN when dropped.
 `Encoder.read` works one control tick at a time; `encode` does a whole trial at once and gives the
 same values from the same generator, because both draw four standard normals per reading, in order:
-two for the noise of (left, right) and two that decide the dropouts (z < Φ⁻¹(dropout)).
+two for the noise of (left, right) and two that decide the dropouts (z < Φ⁻¹(dropout)). `Encoder`
+draws them `_BLOCK_READINGS` readings ahead (one generator call per block, not per tick).
 
 Derivatives ("velocity and acceleration by differentiation at the sampling rate"): the angle goes
 through a causal 2nd-order Butterworth low-pass (default cut-off 10 Hz: above the gait harmonics
@@ -29,6 +30,8 @@ DERIVATIVE_CUTOFF_HZ = 10.0
 """Default low-pass cut-off before differentiation, Hz."""
 _TIME_TOLERANCE_S = 1e-9
 """Slack when comparing reading times against the delay, s (absorbs rounding of k·dt)."""
+_BLOCK_READINGS = 1024
+"""Readings whose noise and dropouts `Encoder` draws in one generator call."""
 
 
 def _dropout_threshold(dropout: float) -> float:
@@ -38,12 +41,21 @@ def _dropout_threshold(dropout: float) -> float:
     return float(ndtri(dropout))
 
 
-def _reading(delayed_rad: np.ndarray, z: np.ndarray, spec: ExoSpec, threshold: float) -> np.ndarray:
-    """Encoder output from delayed true angles (..., 2) and standard normals (..., 4), rad."""
-    noisy = delayed_rad + spec.encoder_noise_rad * z[..., :2]
+def _noise(spec: ExoSpec, rng: np.random.Generator, n: int, threshold: float,
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """White noise (n, 2), rad, and dropouts (n, 2) of n readings (left, right) from four standard
+    normals per reading, in order."""
+    z = rng.standard_normal((n, 4))
+    return spec.encoder_noise_rad * z[:, :2], z[:, 2:] < threshold
+
+
+def _reading(delayed_rad: np.ndarray, noise_rad: np.ndarray, dropped: np.ndarray | None,
+             spec: ExoSpec) -> np.ndarray:
+    """Encoder output, rad, from delayed true angles, noise (same shape) and dropouts (same shape,
+    or None when nothing can drop)."""
     resolution = spec.encoder_resolution_rad
-    quantised = resolution * np.round(noisy / resolution)
-    return np.where(z[..., 2:] < threshold, np.nan, quantised)
+    quantised = resolution * np.rint((delayed_rad + noise_rad) / resolution)
+    return quantised if dropped is None else np.where(dropped, np.nan, quantised)
 
 
 class Encoder:
@@ -51,7 +63,7 @@ class Encoder:
 
     Args:
         spec: encoder resolution, noise and delay (`ExoSpec.encoder_*`).
-        rng: source of noise and dropouts.
+        rng: source of noise and dropouts (drawn `_BLOCK_READINGS` readings ahead).
         dropout: probability that a joint's reading is lost (NaN), per reading, in [0, 1].
 
     The delay line keeps the (time, angle) pairs of the last `encoder_delay_s` (a few ticks): a
@@ -63,7 +75,10 @@ class Encoder:
         self.spec = spec
         self._rng = rng
         self._threshold = _dropout_threshold(dropout)
+        self._drops = dropout > 0.0
         self._history: deque[tuple[float, np.ndarray]] = deque()
+        self._noise = self._dropped = np.empty((0, 2))
+        self._next = 0  # row of `_noise` and `_dropped` of the next reading
 
     def reset(self) -> None:
         """Forget the delay line (the generator runs on)."""
@@ -71,14 +86,21 @@ class Encoder:
 
     def read(self, time_s: float, true_angle_rad: np.ndarray) -> np.ndarray:
         """Reading (left, right), rad, at `time_s` (non-decreasing), s, of the true angles (2,)."""
-        if self._history and time_s < self._history[-1][0]:
-            raise ValueError(f"time_s = {time_s!r} s went back from {self._history[-1][0]!r} s")
-        self._history.append((time_s, np.array(true_angle_rad, dtype=float)))
+        history = self._history
+        if history and time_s < history[-1][0]:
+            raise ValueError(f"time_s = {time_s!r} s went back from {history[-1][0]!r} s")
+        history.append((time_s, np.array(true_angle_rad, dtype=float)))
         due = time_s - self.spec.encoder_delay_s + _TIME_TOLERANCE_S
-        while len(self._history) > 1 and self._history[1][0] <= due:
-            self._history.popleft()
-        return _reading(self._history[0][1], self._rng.standard_normal(4), self.spec,
-                        self._threshold)
+        while len(history) > 1 and history[1][0] <= due:
+            history.popleft()
+        if self._next == len(self._noise):
+            self._noise, self._dropped = _noise(self.spec, self._rng, _BLOCK_READINGS,
+                                                self._threshold)
+            self._next = 0
+        k = self._next
+        self._next = k + 1
+        return _reading(history[0][1], self._noise[k], self._dropped[k] if self._drops else None,
+                        self.spec)
 
 
 def encode(time_s: np.ndarray, angle_rad: np.ndarray, spec: ExoSpec, rng: np.random.Generator,
@@ -94,7 +116,8 @@ def encode(time_s: np.ndarray, angle_rad: np.ndarray, spec: ExoSpec, rng: np.ran
     threshold = _dropout_threshold(dropout)
     due = time_s - spec.encoder_delay_s + _TIME_TOLERANCE_S
     source = np.maximum(np.searchsorted(time_s, due, side="right") - 1, 0)  # (T,)
-    return _reading(angle_rad[source], rng.standard_normal((len(time_s), 4)), spec, threshold)
+    noise, dropped = _noise(spec, rng, len(time_s), threshold)
+    return _reading(angle_rad[source], noise, dropped, spec)
 
 
 def butterworth_lowpass(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:

@@ -441,8 +441,11 @@ class Simulation:
         self.data = mujoco.MjData(self.model)
         self._substeps = round(config.physics_rate_hz / config.control_rate_hz)
         self._dt = 1.0 / config.control_rate_hz
+        self._ticks = len(self.trajectory) - 1
+        self._wears_exo = config.wears_exo
         self._encoder = None
         self._prepare_targets(kp, kv)
+        self._bind_views()
 
     # --- set-up -------------------------------------------------------------------------------
     def _prepare_targets(self, kp: np.ndarray, kv: np.ndarray) -> None:
@@ -461,6 +464,7 @@ class Simulation:
         self._proxy_columns = np.array([HINGE_JOINTS.index(j) for j in _PROXY_JOINTS])
         assert self.moments.joint_names == HINGE_JOINTS
         self._true_hip = self.moments.moment_nm[:, hips] / mass  # (T, 2) Nm/kg
+        self._true_hip.setflags(write=False)  # its rows go to the controllers uncopied
 
         def act_of(name: str) -> int:
             return int(model.actuator_actadr[model.actuator(name).id])
@@ -504,6 +508,17 @@ class Simulation:
         self._belt_ctrl = -0.5 * (traj.belt_speed_m_s[:-1] + traj.belt_speed_m_s[1:])
         self._grf_adr = [model.sensor_adr[model.sensor(f"grf_{s}").id] for s in SIDES]
 
+    def _bind_views(self) -> None:
+        """Views of `data`'s arrays that the loop reads and writes (MjData never moves them), and
+        the buffer of one tick's act targets."""
+        data = self.data
+        self._qpos, self._qvel, self._act = data.qpos, data.qvel, data.act
+        self._actuator_force, self._sensordata = data.actuator_force, data.sensordata
+        self._ctrl, self._ramped_ctrl = data.ctrl, data.ctrl[self._ramp_ctrl]
+        self._pelvis = data.qpos[self._pelvis_qpos]
+        self._warnings = data.warning.number
+        self._target = np.empty(self.model.na)
+
     # --- the loop -----------------------------------------------------------------------------
     def reset(self) -> EncoderSample:
         """Back to t = 0 on the reference; returns the first encoder sample."""
@@ -515,12 +530,11 @@ class Simulation:
         data.qvel[:] = self._qvel0
         data.act[:] = self._targets[0]
         mujoco.mj_forward(model, data)
-        n = len(self.trajectory) - 1
+        n = self._ticks
         self._tick = 0
         self._failure = ""
         self._applied = np.zeros(2)
-        self._rng = np.random.default_rng(self.config.seed)
-        self._encoder = Encoder(self.config.exo, self._rng)
+        self._encoder = Encoder(self.config.exo, np.random.default_rng(self.config.seed))
         self._log_qpos = np.zeros((n, model.nq))
         self._log_qvel = np.zeros((n, model.nv))
         self._log_force = np.zeros((n, model.nu))
@@ -530,7 +544,7 @@ class Simulation:
         self._log_encoder = np.zeros((n, 2))
         self._log_estimate = np.full((n, 2), np.nan)
         self._estimated = False
-        self._held_up = np.zeros(max(1, round(_HELD_UP_S * self.config.control_rate_hz)))
+        self._held_up = [0.0] * max(1, round(_HELD_UP_S * self.config.control_rate_hz))
         self._held_up_sum = 0.0
         self._start_wall = time.perf_counter()
         self._sample = self._read_encoder(0)
@@ -538,82 +552,94 @@ class Simulation:
 
     def _read_encoder(self, i: int) -> EncoderSample:
         time_s = i / self.config.control_rate_hz
-        reading = self._encoder.read(time_s, self.data.qpos[self._hip_qpos])
-        return EncoderSample(time_s, reading, self._true_hip[i].copy())
+        reading = self._encoder.read(time_s, self._qpos[self._hip_qpos])
+        return EncoderSample(time_s, reading, self._true_hip[i])
 
     @property
     def done(self) -> bool:
         """True once the protocol's end is reached (or the run failed)."""
-        return self._tick >= len(self.trajectory) - 1 or bool(self._failure)
+        return self._tick >= self._ticks or bool(self._failure)
 
     def step(self, command_nm: np.ndarray, estimate_nm_per_kg: np.ndarray | None = None,
              ) -> Tick:
         """One control tick with the exo command (left, right), Nm; `estimate_nm_per_kg`, the
         controller's hip moment estimate for this tick's sample, is logged when given."""
-        if self._encoder is None:
-            raise RuntimeError("call reset() before step()")
-        if self.done:
-            raise RuntimeError("the run is over (done); call reset() to start again")
-        command = np.asarray(command_nm, dtype=float)
-        if command.shape != (2,) or not np.isfinite(command).all():
-            raise ValueError(f"command_nm = {command_nm!r} must be 2 finite torques (left, "
-                             "right), Nm")
-        model, data, i = self.model, self.data, self._tick
-        rate = self.config.control_rate_hz
-        target = self._targets[i + 1].copy()
-        applied = self._applied
-        if self.config.wears_exo:
-            peak, step = self._exo_peak_nm, self._exo_step_nm
-            change = np.minimum(np.maximum(command, -peak), peak) - applied
-            applied = applied + np.minimum(np.maximum(change, -step), step)
-            target[self._exo_act] = applied
-            target[self._hip_act] -= self._adaptation_per_kp * applied
-        data.ctrl[self._ramp_ctrl] = (target - data.act) * rate
-        data.ctrl[self._belt_actuator] = self._belt_ctrl[i]
-        self._log_qpos[i] = data.qpos
-        self._log_qvel[i] = data.qvel
-        self._log_command[i] = command if self.config.wears_exo else 0.0
-        self._log_applied[i] = self._applied
-        self._log_encoder[i] = self._sample.hip_angle_rad
-        if estimate_nm_per_kg is not None:
-            self._log_estimate[i] = estimate_nm_per_kg
-            self._estimated = True
-        mujoco.mj_step(model, data)
-        self._log_force[i] = data.actuator_force
-        self._log_sensor[i] = data.sensordata
-        if self._substeps > 1:
-            mujoco.mj_step(model, data, self._substeps - 1)
-        mean_exo = 0.5 * (self._applied + applied)
-        self._applied = applied
-        self._tick = i + 1
-        self._failure = self._check(i + 1)
-        self._sample = self._read_encoder(i + 1) if not self._failure else self._sample
+        self.advance(command_nm, estimate_nm_per_kg)
+        i = self._tick - 1
         torque = self._log_force[i, self._person_actuators]
         power = torque * self._log_qvel[i, self._hinge_dof]
-        return Tick(time_s=self._tick / rate, sample=self._sample, exo_torque_nm=mean_exo,
+        return Tick(time_s=self._tick / self.config.control_rate_hz, sample=self._sample,
+                    exo_torque_nm=0.5 * (self._log_applied[i] + self._applied),
                     person_hip_power_w=power[self._hip_columns],
                     person_positive_power_w=float(np.maximum(power[self._proxy_columns],
                                                              0.0).sum()),
                     support_force_n=self._log_force[i, self._support_actuators[:3]],
                     unstable=bool(self._failure), reason=self._failure)
 
+    def advance(self, command_nm: np.ndarray, estimate_nm_per_kg: np.ndarray | None = None,
+                ) -> EncoderSample:
+        """`step` without building its `Tick` (what `simulate` runs on): returns the encoder
+        sample the next command is computed from (the last one again once the run failed)."""
+        if self._encoder is None:
+            raise RuntimeError("call reset() before step()")
+        if self.done:
+            raise RuntimeError("the run is over (done); call reset() to start again")
+        command = np.asarray(command_nm, dtype=float)
+        if command.shape != (2,) or not all(map(math.isfinite, command.tolist())):
+            raise ValueError(f"command_nm = {command_nm!r} must be 2 finite torques (left, "
+                             "right), Nm")
+        i, previous, target = self._tick, self._applied, self._target
+        target[:] = self._targets[i + 1]
+        if self._wears_exo:
+            applied = self._motor_torque(command)
+            target[self._exo_act] = applied
+            target[self._hip_act] -= self._adaptation_per_kp * applied
+            self._log_command[i] = command
+            self._applied = applied
+        np.subtract(target, self._act, out=self._ramped_ctrl)
+        self._ramped_ctrl *= self.config.control_rate_hz
+        self._ctrl[self._belt_actuator] = self._belt_ctrl[i]
+        self._log_qpos[i] = self._qpos
+        self._log_qvel[i] = self._qvel
+        self._log_applied[i] = previous
+        self._log_encoder[i] = self._sample.hip_angle_rad
+        if estimate_nm_per_kg is not None:
+            self._log_estimate[i] = estimate_nm_per_kg
+            self._estimated = True
+        mujoco.mj_step(self.model, self.data)
+        self._log_force[i] = self._actuator_force
+        self._log_sensor[i] = self._sensordata
+        if self._substeps > 1:
+            mujoco.mj_step(self.model, self.data, self._substeps - 1)
+        self._tick = i + 1
+        self._failure = self._check(i + 1)
+        if not self._failure:
+            self._sample = self._read_encoder(i + 1)
+        return self._sample
+
+    def _motor_torque(self, command_nm: np.ndarray) -> np.ndarray:
+        """Exo torque (2,) at the end of this tick, Nm: the command clipped to the peak torque,
+        approached at most at the rate limit."""
+        peak, step = self._exo_peak_nm, self._exo_step_nm
+        change = np.minimum(np.maximum(command_nm, -peak), peak) - self._applied
+        return self._applied + np.minimum(np.maximum(change, -step), step)
+
     def _check(self, i: int) -> str:
         """Why the state at the start of tick i is bad, or "". MuJoCo itself checks every
         physics step for NaN and huge positions, velocities and accelerations (a warning, then
         it resets the state), so a warning count and the pelvis drift catch every failure."""
-        data = self.data
-        warnings = data.warning.number
-        if warnings.any():
-            names = [name for name, count in zip(_WARNINGS, warnings, strict=True) if count]
+        if np.count_nonzero(self._warnings):
+            names = [name for name, count in zip(_WARNINGS, self._warnings, strict=True) if count]
             return f"MuJoCo warning(s) {', '.join(names)} before t = {i * self._dt:.3f} s"
-        drift = np.abs(data.qpos[self._pelvis_qpos] - self._pelvis_ref[i]).max()
-        if not drift <= _FALL_M:  # also NaN
+        offset = (self._pelvis - self._pelvis_ref[i]).tolist()
+        if not all(abs(x) <= _FALL_M for x in offset):  # also NaN
+            drift = max(map(abs, offset))
             return (f"the pelvis left its reference by {drift:.2f} m (> {_FALL_M} m) at "
                     f"t = {i * self._dt:.3f} s")
-        window = self._held_up
-        lift = self._log_force[i - 1, self._support_z]
-        self._held_up_sum += lift - window[i % len(window)]
-        window[i % len(window)] = lift
+        window, slot = self._held_up, i % len(self._held_up)
+        lift = float(self._log_force[i - 1, self._support_z])
+        self._held_up_sum += lift - window[slot]
+        window[slot] = lift
         if self._held_up_sum > self._held_up_limit_n * len(window):
             return (f"the support held the person up with more than {_HELD_UP_BW} body weights "
                     f"over {_HELD_UP_S:g} s before t = {i * self._dt:.3f} s (a fall)")
@@ -765,7 +791,6 @@ def simulate(config: SimConfig, controller: Controller | None = None,
         while not simulation.done:
             command = controller.step(sample) if controller is not None else zero
             estimate = controller.last_estimate_nm_per_kg if estimates else None
-            tick = simulation.step(command, estimate)
-            sample = tick.sample
+            sample = simulation.advance(command, estimate)
             bar.update()
     return simulation.result()

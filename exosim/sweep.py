@@ -32,7 +32,6 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from functools import partial
 from io import BytesIO
 from pathlib import Path
 from typing import Any
@@ -357,8 +356,8 @@ def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult
 
 
 # --- the output folder ---------------------------------------------------------------------------
-def _prepare_folder(folder: Path, config: SweepConfig) -> None:
-    """Create `folder` with `sweep.json`, or check that the sweep it holds is this one."""
+def _check_folder(folder: Path, config: SweepConfig) -> None:
+    """Check that `folder` is missing, empty or holds this sweep; nothing is written."""
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"--out {folder} is a file; give a folder")
     path = folder / CONFIG_FILE
@@ -378,7 +377,6 @@ def _prepare_folder(folder: Path, config: SweepConfig) -> None:
     if folder.exists() and any(folder.iterdir()):
         raise ValueError(f"{folder} is not empty and holds no {CONFIG_FILE}: not a sweep folder; "
                          f"nothing was changed: give a new or empty --out")
-    write_json_atomic(path, wanted)
 
 
 def _cell_path(folder: Path, cell: Cell) -> Path:
@@ -471,15 +469,39 @@ class SweepOutcome:
         return [result_row(cell, result) for cell, result in self.results.items()]
 
 
+def _recorded_speeds(config: SweepConfig, record: bool | tuple[float, ...]) -> set[float]:
+    """The sweep's speeds whose cells are recorded; ValueError for a speed not swept."""
+    if isinstance(record, bool):
+        return set(config.speeds_m_s) if record else set()
+    chosen = set()
+    for speed in record:
+        match = [s for s in config.speeds_m_s if math.isclose(s, speed, abs_tol=1e-9)]
+        if not match:
+            raise ValueError(f"record speed {speed!r} m/s is not one of the sweep's speeds "
+                             f"{list(config.speeds_m_s)}")
+        chosen.add(match[0])
+    return chosen
+
+
+def _run_task(task: tuple[Callable[..., tuple[CellResult, ...]], tuple[Cell, ...], bool],
+              ) -> tuple[CellResult, ...]:
+    """One executor task: `group_fn(cells, record=...)` (a plain function: Ray refuses
+    partials)."""
+    group_fn, cells, record = task
+    return group_fn(cells, record=record)
+
+
 def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None = None,
-              record: bool = False, report: bool = True, progress: bool = True,
+              record: bool | tuple[float, ...] = False, report: bool = True,
+              progress: bool = True,
               group_fn: Callable[[tuple[Cell, ...]], tuple[CellResult, ...]] = run_group,
               ) -> SweepOutcome:
     """Runs the cells of `config` not yet finished in `folder` (see the module docstring).
 
     Args:
         executor: where cells run (default `LocalExecutor()`: one process per core).
-        record: also write each cell's Rerun recording (cells without one run again).
+        record: also write the Rerun recording of each cell (True) or of the cells at these
+            speeds, m/s (cells asked for without a recording run again).
         report: write results.parquet, summary.md and the plots at the end.
         progress: a progress bar with ETA, one step per cell.
         group_fn: runs the unfinished cells of one person and speed, one task each
@@ -493,13 +515,14 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
 
     start = time.perf_counter()
     folder = Path(folder)
-    _prepare_folder(folder, config)
+    _check_folder(folder, config)
     cells = config.cells
+    recorded = _recorded_speeds(config, record)
     results: dict[Cell, CellResult] = {}
     for cell in cells:
         stored = _load_cell(folder, cell)
         if stored is not None and stored.status in _FINISHED and (
-                not record or _recording_path(folder, cell).exists()):
+                cell.speed_m_s not in recorded or _recording_path(folder, cell).exists()):
             results[cell] = stored
     todo = [cell for cell in cells if cell not in results]
     skipped = len(results)
@@ -512,15 +535,18 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
     groups: dict[tuple[Subject, float], list[Cell]] = {}
     for cell in todo:
         groups.setdefault((cell.subject, cell.speed_m_s), []).append(cell)
-    run = partial(group_fn, record=True) if record else group_fn
 
     def ordered() -> dict[Cell, CellResult]:
         return {cell: results[cell] for cell in cells if cell in results}
 
     with tqdm(total=len(cells), initial=skipped, unit="cell", desc="sweep",
               disable=not progress) as bar:
-        tasks = [tuple(group) for group in groups.values()]
-        for group, group_results in (executor or LocalExecutor()).map_unordered(run, tasks):
+        tasks = [(group_fn, tuple(group), speed in recorded)
+                 for (_, speed), group in groups.items()]
+        for (_, group, _), group_results in (executor or LocalExecutor()).map_unordered(
+                _run_task, tasks):
+            if not (folder / CONFIG_FILE).exists():  # with the first results: an executor that
+                write_json_atomic(folder / CONFIG_FILE, config.to_dict())  # fails leaves no trace
             for cell, result in zip(group, group_results, strict=True):
                 _store_cell(folder, cell, result)
                 results[cell] = result

@@ -1,4 +1,7 @@
 #!/usr/bin/env bash
-# The main job on a fresh machine: bootstraps .venv, then runs exosim's main command.
+# The main job on a fresh machine: bootstraps .venv, then runs the default speed sweep — the default
+# subject at the study's 28 speeds in no-exo / assist-off / assist-on with the shipped GMF weights —
+# writing out/sweep/{results.csv,summary.md,*.png} and Rerun recordings of the 1.25 m/s cells.
+# Restarted, it resumes; extra arguments go to `exosim sweep`.
 source "$(dirname "${BASH_SOURCE[0]}")/bootstrap.sh"
-exosim model --height 1.70 --mass 67 --sex male "$@"
+exosim sweep --out out/sweep --record 1.25 "$@"

@@ -45,8 +45,7 @@ def test_inverse_pass_equals_mj_inverse(scene: str) -> None:
         mujoco.mj_inverse(model, data)
         scale = np.abs(data.qfrc_inverse).max()
         np.testing.assert_allclose(found.qfrc[i], data.qfrc_inverse, rtol=0, atol=1e-12 * scale)
-        np.testing.assert_array_equal(found.body_pos[i], data.xpos)
-        np.testing.assert_array_equal(found.body_mat[i], data.xmat.reshape(-1, 3, 3))
+        np.testing.assert_array_equal(found.site_pos[i], data.site_xpos)
         np.testing.assert_array_equal(found.cdof[i], data.cdof)
         np.testing.assert_array_equal(found.com[i], data.subtree_com[pelvis])
 

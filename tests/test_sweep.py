@@ -54,7 +54,7 @@ class SerialExecutor:
 
     def map_unordered(self, fn, items):
         for item in items:
-            self.calls.append(item)
+            self.calls.append(item[1])  # a task is (group_fn, cells, record)
             yield item, fn(item)
 
 
@@ -247,6 +247,17 @@ def test_recordings_are_written_and_missing_ones_rerun(tmp_path):
     assert executor.calls == []
 
 
+def test_record_speeds_record_only_their_cells(tmp_path):
+    config = SweepConfig(speeds_m_s=(1.0, 1.5), conditions=("no-exo",), seconds=5.0)
+    run_sweep(config, tmp_path, SerialExecutor(), record=(1.5,), report=False, progress=False,
+              group_fn=fake_group)
+    assert sorted(p.name for p in (tmp_path / "recordings").iterdir()) == [
+        "default_1.50_no-exo_none.rrd"]
+    with pytest.raises(ValueError, match=r"record speed 1\.2 m/s is not one of"):
+        run_sweep(config, tmp_path, SerialExecutor(), record=(1.2,), progress=False,
+                  group_fn=fake_group)
+
+
 def test_another_sweeps_folder_is_refused_untouched(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
     run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, group_fn=fake_group)
@@ -277,12 +288,19 @@ def test_bad_command_lines_exit_with_the_reason(tmp_path, capsys, args, message)
     assert not (tmp_path / "out").exists()
 
 
-def test_unreachable_ray_address_is_a_clear_error():
+def test_unreachable_ray_address_is_a_clear_error(tmp_path, monkeypatch):
+    pytest.importorskip("ray")
     with socket.socket() as probe:  # a free port: nothing listens there
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     with pytest.raises(ConnectionError, match=f"no Ray cluster reachable at 127.0.0.1:{port}"):
         make_executor("ray", address=f"127.0.0.1:{port}")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
+    with pytest.raises(ConnectionError, match="Could not find any running Ray instance"):
+        run_sweep(config, tmp_path / "out", RayExecutor(address="auto"), progress=False,
+                  group_fn=fake_group)
+    assert not (tmp_path / "out").exists()  # nothing written
 
 
 def _sweep_command(out: Path) -> list[str]:
