@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -57,12 +58,13 @@ class GuardedController(ABC):
         """Torque command (left, right), Nm, shape (2,)."""
         torque = self.torque(sample)
         if not self._walking.step(sample.hip_angle_rad):
-            torque = np.zeros(2)
+            torque = (0.0, 0.0)
         return self._safety.step(torque, sample)
 
     @abstractmethod
-    def torque(self, sample: EncoderSample) -> np.ndarray:
-        """Wanted torque (left, right), Nm, before gate and safety; runs every tick."""
+    def torque(self, sample: EncoderSample) -> np.ndarray | Sequence[float]:
+        """Wanted torque (left, right), Nm, before gate and safety (an array or two floats);
+        runs every tick."""
 
 
 class AssistController(GuardedController):
@@ -89,13 +91,12 @@ class AssistController(GuardedController):
         self._mid_level = MidLevel(self.params, dt)
         self.last_estimate_nm_per_kg = np.full(2, np.nan)
 
-    def torque(self, sample: EncoderSample) -> np.ndarray:
+    def torque(self, sample: EncoderSample) -> list[float]:
         mass, limit = self.subject.mass_kg, MOMENT_LIMIT_NM_PER_KG
         estimate = np.asarray(self.estimate(sample), dtype=float)
         self.last_estimate_nm_per_kg = estimate  # read by exosim.sim for moment_rmse_nm_per_kg
-        moment = estimate.tolist()
-        return self._mid_level.step([min(max(m, -limit), limit) * mass if math.isfinite(m)
-                                     else 0.0 for m in moment])
+        return self._mid_level.values([min(max(m, -limit), limit) * mass if math.isfinite(m)
+                                       else 0.0 for m in estimate.tolist()])
 
     @abstractmethod
     def estimate(self, sample: EncoderSample) -> np.ndarray:

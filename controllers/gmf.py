@@ -19,6 +19,7 @@ from controllers.base import AssistController
 from controllers.filters import ScalarDifferentiator
 from controllers.gru_numpy import Decoder, GRUEstimator
 from controllers.midlevel import AssistanceParams
+from controllers.safety import floats
 from controllers.weights import check_body_parameters, check_rate, load_weights
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
@@ -59,8 +60,7 @@ class GMFController(AssistController):
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:
         """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
-        velocity, acceleration = self._differentiator.step(
-            np.asarray(sample.hip_angle_rad, dtype=float).tolist())
+        velocity, acceleration = self._differentiator.step(floats(sample.hip_angle_rad))
         kinematics = [*self._differentiator.angle, *velocity, *acceleration]  # `CHANNELS` order
         if not all(map(math.isfinite, kinematics)):
             return np.full(2, np.nan)

@@ -23,11 +23,12 @@ How far "streaming" strays is a property of the trained weights (how fast the GR
 0.5 s: the output over the last 50 samples differs from that over the whole history by 3e-10
 (gmf) and 3e-4 (gmf_invertible), over the last 100 by 5e-17 and 5e-8; max |streaming − exact|
 of M_hat was 4e-15 and 7e-7 Nm/kg, both on held-out synthetic subjects and on OpenSim subject01's
-real hip angles resampled to 100 Hz. Cost per tick (numpy, this shared 2-core machine, best of
-interleaved runs, `exosim bench --only controller estimation`): exact 78 µs, streaming 6 µs
-(before the fused product: 93 and 20); a whole `GMFController.step` 92 µs and 19 µs, with gmf
-and gmf_invertible weights alike now that the decoder runs as linear pieces (before: 246 and
-120 µs with gmf weights, 203 and 129 µs with gmf_invertible ones): the budget at 100 Hz is 10 ms.
+real hip angles resampled to 100 Hz. Cost per tick (numpy, this shared 2-core machine, old and
+new code interleaved, best of runs; `exosim bench --only controller estimation`): exact 81 µs,
+streaming 6 µs (before the fused product: 97 and 21); a whole `GMFController.step` 98 µs and
+19 µs, with gmf and gmf_invertible weights alike now that the decoder runs as linear pieces
+(before: 167 and 89 µs with gmf weights, 208 and 125 µs with gmf_invertible ones): the budget
+at 100 Hz is 10 ms.
 "exact" stays the default: it needs no such check for new weights.
 """
 

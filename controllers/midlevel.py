@@ -108,7 +108,11 @@ class MidLevel:
         self._delay.reset()
         self._lowpass.reset()
 
+    def values(self, moment_nm: Sequence[float]) -> list[float]:
+        """Assistance torque, n floats, Nm, from this tick's moment estimate (n), Nm."""
+        k = self.params.gain_k
+        return self._lowpass.step([k * m for m in self._delay.values(moment_nm)])
+
     def step(self, moment_nm: Sequence[float]) -> np.ndarray:
         """Assistance torque (n,), Nm, from this tick's moment estimate (n,), Nm."""
-        k = self.params.gain_k
-        return np.array(self._lowpass.step([k * m for m in self._delay.values(moment_nm)]))
+        return np.array(self.values(moment_nm))

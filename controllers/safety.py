@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -46,11 +47,17 @@ def _clip(x: float, limit: float) -> float:
     return min(max(x, -limit), limit)
 
 
+def floats(values: np.ndarray | Sequence[float]) -> list[float]:
+    """`values` as a list of Python floats: the per-tick arithmetic on two joints is fastest on
+    them (numpy spends about 0.3 µs per call on arrays of two)."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
 def angles_valid(angle_rad: np.ndarray, angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD
                  ) -> bool:
     """True if both hip angles (left, right), rad, are finite and inside `angle_range_rad`."""
     low, high = angle_range_rad
-    left, right = np.asarray(angle_rad, dtype=float).tolist()  # floats compare fastest
+    left, right = floats(angle_rad)
     return low <= left <= high and low <= right <= high  # False for NaN
 
 
@@ -98,9 +105,11 @@ class SafetyLayer:
         """True while the watchdog ramps (or holds) the output at zero."""
         return self._ramp_step_nm is not None
 
-    def step(self, command_nm: np.ndarray, sample: EncoderSample) -> np.ndarray:
-        """Safe torque (left, right), Nm, for this tick's command (2,), Nm, and encoder sample."""
-        command = np.asarray(command_nm, dtype=float).tolist()
+    def step(self, command_nm: np.ndarray | Sequence[float], sample: EncoderSample
+             ) -> np.ndarray:
+        """Safe torque (left, right), Nm, for this tick's command (two values), Nm, and encoder
+        sample."""
+        command = floats(command_nm)
         time_s = float(sample.time_s)
         fresh = time_s > self._last_time_s  # False for NaN
         if math.isfinite(time_s):

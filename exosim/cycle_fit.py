@@ -36,7 +36,7 @@ import scipy.sparse
 from exosim import bspline
 from exosim.dynamics import G
 from exosim.model import FOOT_CONTACTS, LEG_JOINTS, SIDES, HumanoidModel
-from exosim.trajectory import INDEX, matrix_to_quaternion, pelvis_angular_motion, pelvis_matrix
+from exosim.trajectory import INDEX, pelvis_angular_motion, pelvis_quaternion
 
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
@@ -87,7 +87,7 @@ class _Body:
     def set(self, q: np.ndarray) -> None:
         d = self.data
         d.qpos[:3] = q[:3]
-        d.qpos[3:7] = matrix_to_quaternion(pelvis_matrix(*q[3:6])[None])[0]
+        d.qpos[3:7] = pelvis_quaternion(*q[3:6])
         d.qpos[7:] = q[6:]
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)

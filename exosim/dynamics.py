@@ -16,7 +16,7 @@ Method (kinematics-only inverse dynamics, as with motion capture without force p
    may move too (`SHARE_SD`) — and the CoP is then kept inside the foot's sole. What the feet
    cannot supply is the pelvis residual.
 4. Joint moments are `mj_inverse`'s generalised forces minus the joint torques of the foot
-   wrenches (J^T F, from the joint axes and anchors).
+   wrenches (J^T [M; F], with MuJoCo's motion of each degree of freedom, `cdof`).
 MuJoCo's own soft-contact forces are not used: along a prescribed trajectory they depend on
 millimetres of penetration and would make the moments an artefact of contact parameters.
 Moments are internal (what the muscles produce on the distal segment), positive in the joint's

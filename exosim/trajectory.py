@@ -68,12 +68,16 @@ def pelvis_angular_motion(angles: np.ndarray, rates: np.ndarray, accelerations: 
             np.einsum("tij,tj->ti", world_to_body, alpha))
 
 
-def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) rotation matrices -> (T, 4) unit quaternions (w, x, y, z), MuJoCo's order."""
-    out = np.empty((len(matrices), 4))
-    for i, matrix in enumerate(matrices):
-        mujoco.mju_mat2Quat(out[i], matrix.ravel())
-    return out
+def pelvis_quaternion(tilt: np.ndarray, obliquity: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z), MuJoCo's order, of `pelvis_matrix`, shape (..., 4).
+
+    The product qz(rotation) qx(obliquity) qy(tilt) of the three half-angle quaternions.
+    """
+    cz, sz = np.cos(rotation / 2), np.sin(rotation / 2)
+    cx, sx = np.cos(obliquity / 2), np.sin(obliquity / 2)
+    cy, sy = np.cos(tilt / 2), np.sin(tilt / 2)
+    return np.stack([cz * cx * cy - sz * sx * sy, cz * sx * cy - sz * cx * sy,
+                     cz * cx * sy + sz * sx * cy, sz * cx * cy + cz * sx * sy], -1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,7 +138,7 @@ class Trajectory:
         rotation = [INDEX[name] for name in PELVIS_ROTATION]
         translation = [INDEX[name] for name in PELVIS_TRANSLATION]
         qpos[:, p:p + 3] = self.q[:, translation]
-        qpos[:, p + 3:p + 7] = matrix_to_quaternion(pelvis_matrix(*self.q[:, rotation].T))
+        qpos[:, p + 3:p + 7] = pelvis_quaternion(*self.q[:, rotation].T)
         omega, alpha = pelvis_angular_motion(self.q[:, rotation], self.qd[:, rotation],
                                              self.qdd[:, rotation])
         qvel[:, v:v + 3], qvel[:, v + 3:v + 6] = self.qd[:, translation], omega
