@@ -33,8 +33,10 @@ class GMFController(AssistController):
 
     Args:
         weights: the weights file (`controllers.weights`); b1, gmf and gmf_invertible GRU models.
-        mode: "exact" (default; equals the windowed model that was validated, O(window) per
-            tick) or "streaming" (one carried hidden state, O(1)); see `controllers.gru_numpy`.
+        mode: "streaming" (default: one carried hidden state, O(1) per tick; for the shipped
+            weights within 1e-5 Nm/kg of the windowed model, tests/test_controllers.py) or
+            "exact" (equals the windowed model by construction, O(window) per tick); see
+            `controllers.gru_numpy`.
         params, exo, **overrides: as `AssistController` (`gain_k`, `delay_s`, `cutoff_hz`).
 
     `reset` refuses a control rate other than the training rate and body parameters far outside
@@ -42,7 +44,7 @@ class GMFController(AssistController):
     given a finite reading the estimate is NaN (no assistance).
     """
 
-    def __init__(self, weights: str | Path = DEFAULT_WEIGHTS, mode: str = "exact",
+    def __init__(self, weights: str | Path = DEFAULT_WEIGHTS, mode: str = "streaming",
                  params: AssistanceParams | None = None, exo: ExoSpec | None = None,
                  **overrides: float) -> None:
         super().__init__(params, exo, **overrides)

@@ -8,11 +8,12 @@ One network gives both legs: the right leg's input is the left/right-mirrored ki
 
 Streaming versus windowed. Training runs the GRU over each window of `window` samples from
 h = 0 and reads the last hidden state. A controller has two ways to follow that:
-- "exact" (default): `window` hidden states per leg, started one tick apart; each tick steps them
+- "exact": `window` hidden states per leg, started one tick apart; each tick steps them
   all with the new sample, outputs the one that has now seen exactly `window` samples and restarts
   it from h = 0. The output equals the windowed model at every tick (to float rounding); cost
   O(window) per tick, but as one matrix product (window rows, both legs side by side).
-- "streaming": one hidden state per leg carried forever, O(1) per tick. Identical to the windowed
+- "streaming" (the GMF controller's default): one hidden state per leg carried forever, O(1)
+  per tick. Identical to the windowed
   model for the first `window` ticks (both start from h = 0), then it differs by how much the
   GRU still remembers of what came before the window: it is the model run on an ever longer
   window, which training never saw.
@@ -29,7 +30,9 @@ streaming 6 µs (before the fused product: 97 and 21); a whole `GMFController.st
 19 µs, with gmf and gmf_invertible weights alike now that the decoder runs as linear pieces
 (before: 167 and 89 µs with gmf weights, 208 and 125 µs with gmf_invertible ones): the budget
 at 100 Hz is 10 ms.
-"exact" stays the default: it needs no such check for new weights.
+For the shipped weights (assets/weights/gmf_gru.safetensors) tests/test_controllers.py checks that
+the streaming GMF controller's estimate stays within 1e-5 Nm/kg of the exact one over a simulated
+walk; check new weights the same way (`streaming_deviation`) or use "exact".
 """
 
 from __future__ import annotations

@@ -356,3 +356,26 @@ def test_commands_are_finite_bounded_and_rate_limited(name: str, data: st.DataOb
     assert out.shape == (len(samples), 2) and np.isfinite(out).all()
     assert np.all(np.abs(out) <= exo.peak_torque_nm)
     assert np.all(np.abs(np.diff(out, axis=0, prepend=0.0)) <= max_step + EPS_NM)
+
+
+def test_shipped_gmf_streaming_estimate_equals_the_windowed_model() -> None:
+    """The default (streaming, O(1)) GMF controller against its exact mode, which equals the
+    windowed model of training by construction (test_weights), over 12 s of 14-bit encoder
+    readings of the reference walk at 1.25 m/s: within 1e-5 Nm/kg at every tick."""
+    from controllers.gmf import GMFController
+
+    time_s = np.arange(1200) * DT_S
+    angles, _ = reference_hip_signal(time_s, 0.95)
+    readings = np.round(angles / (2 * np.pi / 2**14)) * (2 * np.pi / 2**14)
+    estimates = []
+    for mode in ("streaming", "exact"):
+        controller = GMFController(mode=mode)
+        controller.reset(DEFAULT_SUBJECT, DT_S)
+        trace = []
+        for t, angle in zip(time_s, readings, strict=True):
+            controller.step(EncoderSample(float(t), angle))
+            trace.append(controller.last_estimate_nm_per_kg)
+        estimates.append(np.array(trace))
+    streaming, exact = estimates
+    assert np.isfinite(exact[5:]).all() and np.ptp(exact[200:], axis=0).min() > 0.3  # it walks
+    np.testing.assert_allclose(streaming[5:], exact[5:], rtol=0, atol=1e-5)
