@@ -50,11 +50,13 @@ def _noise(spec: ExoSpec, rng: np.random.Generator, n: int, threshold: float,
 
 
 def _reading(delayed_rad: np.ndarray, noise_rad: np.ndarray, dropped: np.ndarray | None,
-             spec: ExoSpec) -> np.ndarray:
+             resolution_rad: float) -> np.ndarray:
     """Encoder output, rad, from delayed true angles, noise (same shape) and dropouts (same shape,
     or None when nothing can drop)."""
-    resolution = spec.encoder_resolution_rad
-    quantised = resolution * np.rint((delayed_rad + noise_rad) / resolution)
+    counts = delayed_rad + noise_rad
+    counts /= resolution_rad
+    quantised = np.rint(counts, out=counts)
+    quantised *= resolution_rad
     return quantised if dropped is None else np.where(dropped, np.nan, quantised)
 
 
@@ -76,6 +78,7 @@ class Encoder:
         self._rng = rng
         self._threshold = _dropout_threshold(dropout)
         self._drops = dropout > 0.0
+        self._resolution_rad = spec.encoder_resolution_rad
         self._history: deque[tuple[float, np.ndarray]] = deque()
         self._noise = self._dropped = np.empty((0, 2))
         self._next = 0  # row of `_noise` and `_dropped` of the next reading
@@ -100,7 +103,7 @@ class Encoder:
         k = self._next
         self._next = k + 1
         return _reading(history[0][1], self._noise[k], self._dropped[k] if self._drops else None,
-                        self.spec)
+                        self._resolution_rad)
 
 
 def encode(time_s: np.ndarray, angle_rad: np.ndarray, spec: ExoSpec, rng: np.random.Generator,
@@ -117,7 +120,7 @@ def encode(time_s: np.ndarray, angle_rad: np.ndarray, spec: ExoSpec, rng: np.ran
     due = time_s - spec.encoder_delay_s + _TIME_TOLERANCE_S
     source = np.maximum(np.searchsorted(time_s, due, side="right") - 1, 0)  # (T,)
     noise, dropped = _noise(spec, rng, len(time_s), threshold)
-    return _reading(angle_rad[source], noise, dropped, spec)
+    return _reading(angle_rad[source], noise, dropped, spec.encoder_resolution_rad)
 
 
 def butterworth_lowpass(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:

@@ -48,7 +48,12 @@ total hip flexion moment at that time (ID of the reference, Nm per kg of the sub
 Timing: physics at `physics_rate_hz`, `mj_step(nstep=...)` between control ticks (one step, to
 log the tick's start, then the rest): no Python loop per physics step. Row i of a `SimResult`
 holds the state at t_i = i / control_rate_hz, the encoder sample read then, the command computed
-from it, and the actuator and contact forces of the first physics step of tick i.
+from it, and the actuator and contact forces of the first physics step of tick i. The loop costs
+about 15 µs per tick on top of the physics (assist-off against raw `mj_step` of the same ticks, as
+`bench/closed_loop.py` replays them): logs preallocated and written a row at a time from views of
+`MjData` bound once, encoder noise drawn in blocks (`exosim.sensors`), the failure check on
+floats, the true hip moment handed to the controller as a read-only row rather than a copy, and no
+`Tick` built unless asked for (`Simulation.step`; `simulate` runs on `advance`).
 
 Failure: NaN, MuJoCo warnings (`data.warning`), a pelvis more than `_FALL_M` from its
 reference or a person held up by the support (a fall: `_HELD_UP_BW`) stop the run; the result has
@@ -367,6 +372,14 @@ def _ramped_actuator(spec: mujoco.MjSpec, name: str, kp: float, kv: float) -> mu
     return actuator
 
 
+def _pair_slice(indices: list[int] | np.ndarray) -> slice:
+    """Two increasing indices (left, right) as a strided slice: a view, cheaper than fancy
+    indexing in the loop."""
+    first, second = (int(k) for k in indices)
+    assert first < second
+    return slice(first, second + 1, second - first)
+
+
 def _simulation_model(config: SimConfig) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray]:
     """The treadmill model of the run with the person's, the support's and the exo's ramped
     actuators and the foot contact sensors; also the person's (kp, kv) per hinge."""
@@ -407,7 +420,9 @@ class Simulation:
 
     `reset()` returns the first encoder sample; `step(command_nm)` applies a (2,) exo torque
     command (Nm, then torque and rate limited by the motor) for one control period and returns
-    the `Tick`; `result()` gathers everything so far into a `SimResult`. Building one synthesises
+    the `Tick`; `advance(command_nm)` is the same tick without the `Tick` (it returns the next
+    encoder sample: `simulate` runs on it); `result()` gathers everything so far into a
+    `SimResult`. Building one synthesises
     the reference gait (about 1 s per speed; `family`, the subject's cycles from
     `exosim.gait.gait_family` at the protocol's `family_speeds`, skips that) and its inverse
     dynamics.
@@ -459,7 +474,7 @@ class Simulation:
         self._hinge_qpos = np.array([model.joint(j).qposadr[0] for j in HINGE_JOINTS])
         self._hinge_dof = np.array([model.joint(j).dofadr[0] for j in HINGE_JOINTS])
         hips = [HINGE_JOINTS.index(f"hip_flexion_{s}") for s in SIDES]
-        self._hip_qpos = self._hinge_qpos[hips]
+        self._hip_qpos = _pair_slice(self._hinge_qpos[hips])
         self._hip_columns = np.array(hips)
         self._proxy_columns = np.array([HINGE_JOINTS.index(j) for j in _PROXY_JOINTS])
         assert self.moments.joint_names == HINGE_JOINTS
@@ -500,13 +515,18 @@ class Simulation:
         assert np.array_equal(model.actuator_actadr[ramped], np.arange(model.na))
         self._ramp_ctrl = slice(int(ramped[0]), model.nu)
         if config.wears_exo:
-            self._exo_act = np.array([act_of(f"exo_hip_flexion_{s}") for s in SIDES])
-        self._hip_act = np.array(person_act)[hips]
+            self._exo_act = _pair_slice([act_of(f"exo_hip_flexion_{s}") for s in SIDES])
+        self._hip_act = _pair_slice(np.array(person_act)[hips])
         self._adaptation_per_kp = config.adaptation / kp[hips]
         self._exo_peak_nm = config.exo.peak_torque_nm
         self._exo_step_nm = config.exo.torque_rate_limit_nm_per_s / config.control_rate_hz
         self._belt_ctrl = -0.5 * (traj.belt_speed_m_s[:-1] + traj.belt_speed_m_s[1:])
         self._grf_adr = [model.sensor_adr[model.sensor(f"grf_{s}").id] for s in SIDES]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A copy (`copy.deepcopy`, pickle) binds its views to its own `data`."""
+        self.__dict__.update(state)
+        self._bind_views()
 
     def _bind_views(self) -> None:
         """Views of `data`'s arrays that the loop reads and writes (MjData never moves them), and
@@ -581,7 +601,7 @@ class Simulation:
         """`step` without building its `Tick` (what `simulate` runs on): returns the encoder
         sample the next command is computed from (the last one again once the run failed)."""
         if self._encoder is None:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("call reset() before step() or advance()")
         if self.done:
             raise RuntimeError("the run is over (done); call reset() to start again")
         command = np.asarray(command_nm, dtype=float)
@@ -631,9 +651,9 @@ class Simulation:
         if np.count_nonzero(self._warnings):
             names = [name for name, count in zip(_WARNINGS, self._warnings, strict=True) if count]
             return f"MuJoCo warning(s) {', '.join(names)} before t = {i * self._dt:.3f} s"
-        offset = (self._pelvis - self._pelvis_ref[i]).tolist()
-        if not all(abs(x) <= _FALL_M for x in offset):  # also NaN
-            drift = max(map(abs, offset))
+        x, y, z = (self._pelvis - self._pelvis_ref[i]).tolist()
+        if not (abs(x) <= _FALL_M and abs(y) <= _FALL_M and abs(z) <= _FALL_M):  # also NaN
+            drift = np.abs([x, y, z]).max()
             return (f"the pelvis left its reference by {drift:.2f} m (> {_FALL_M} m) at "
                     f"t = {i * self._dt:.3f} s")
         window, slot = self._held_up, i % len(self._held_up)
@@ -781,9 +801,9 @@ def simulate(config: SimConfig, controller: Controller | None = None,
     if controller is None:
         controller = build_controller(config)
     simulation = Simulation(config, family)
-    sample = simulation.reset()
     if controller is not None:
         controller.reset(config.subject, 1.0 / config.control_rate_hz)
+    sample = simulation.reset()
     estimates = isinstance(controller, MomentEstimator)
     zero = np.zeros(2)
     with tqdm(total=len(simulation.trajectory) - 1, disable=not progress, unit="tick",

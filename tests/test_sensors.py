@@ -7,7 +7,7 @@ import pytest
 from scipy.signal import lfilter
 
 from exosim.exo import ExoSpec
-from exosim.sensors import Differentiator, Encoder, LowPass, differentiate, encode
+from exosim.sensors import _BLOCK_READINGS, Differentiator, Encoder, LowPass, differentiate, encode
 
 RATE_HZ = 100.0
 DT_S = 1 / RATE_HZ
@@ -52,6 +52,16 @@ def test_encode_equals_read_sample_by_sample(dropout: float) -> None:
     streamed = read_all(Encoder(spec, np.random.default_rng(7), dropout), time, angle)
     offline = encode(time, angle, spec, np.random.default_rng(7), dropout)
     np.testing.assert_array_equal(streamed, offline)
+
+
+def test_read_equals_encode_across_the_encoders_noise_blocks() -> None:
+    """`Encoder` draws its normals a block of readings ahead; the stream stays `encode`'s."""
+    spec = ExoSpec(encoder_noise_rad=1e-3, encoder_delay_s=0.02)
+    time, angle = hip_curve(2 * _BLOCK_READINGS + 37)
+    streamed = read_all(Encoder(spec, np.random.default_rng(11), 0.1), time, angle)
+    offline = encode(time, angle, spec, np.random.default_rng(11), 0.1)
+    np.testing.assert_array_equal(streamed, offline)
+    assert np.isnan(offline[_BLOCK_READINGS:]).any() and np.isfinite(offline[-1]).any()
 
 
 def test_noise_has_the_given_standard_deviation() -> None:

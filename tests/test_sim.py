@@ -1,5 +1,6 @@
 """Closed-loop treadmill simulation: tracking, support, the three conditions, limits, failures."""
 
+import copy
 import json
 import math
 
@@ -11,7 +12,7 @@ from exosim.dynamics import G
 from exosim.exo import ExoSpec
 from exosim.gait import gait_family
 from exosim.model import SIDES
-from exosim.sim import METRIC_KEYS, SimConfig, Simulation, simulate
+from exosim.sim import METRIC_KEYS, SimConfig, Simulation, build_controller, simulate
 from exosim.subject import DEFAULT_SUBJECT
 
 SECONDS = 4.0
@@ -230,3 +231,28 @@ def test_simulate_command_refuses_options_that_do_not_apply(tmp_path):
     with pytest.raises(SystemExit):
         main(["simulate", "--controller", "phase", "--k", "0.2", "--out",
               str(tmp_path / "x.json")])
+
+
+def test_step_and_advance_give_the_same_run_and_a_copy_continues_it(family):
+    """`simulate` (on `advance`) and a loop of `step` give the same result bit for bit, and a
+    deep copy taken mid-run (its views rebound to its own MjData) finishes the same run."""
+    config = SimConfig(condition="assist-on", controller="oracle", seconds=1.5, settle_s=0.5,
+                       exo=ExoSpec(encoder_noise_rad=0.01))
+    expected = simulate(config, family=family)
+    simulation = Simulation(config, family)
+    controller = build_controller(config)
+    controller.reset(config.subject, 1.0 / config.control_rate_hz)
+    sample = simulation.reset()
+    for _ in range(60):
+        sample = simulation.step(controller.step(sample), controller.last_estimate_nm_per_kg).sample
+    clone, clone_controller = copy.deepcopy(simulation), copy.deepcopy(controller)
+    results = []
+    for sim, ctrl, first in ((simulation, controller, sample), (clone, clone_controller, sample)):
+        while not sim.done:
+            first = sim.step(ctrl.step(first), ctrl.last_estimate_nm_per_kg).sample
+        results.append(sim.result())
+    for result in results:
+        for name in ("qpos", "encoder_rad", "exo_torque_nm", "person_torque_nm", "grf_n",
+                     "hip_moment_est_nm_per_kg"):
+            np.testing.assert_array_equal(getattr(result, name), getattr(expected, name))
+        assert result.metrics == pytest.approx(expected.metrics, nan_ok=True, rel=0, abs=0)
