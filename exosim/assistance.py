@@ -43,9 +43,11 @@ from typing import Any
 
 import numpy as np
 
+from exosim import grids
 from exosim.control import make_controller
 from exosim.executors import Executor, LocalExecutor
 from exosim.gait import GaitFamily, gait_family
+from exosim.grids import DECIMALS
 from exosim.io import write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
 from exosim.sim import METRIC_KEYS, SimConfig, simulate
@@ -62,7 +64,6 @@ MAX_VALUES = 100
 """Most values per searched parameter."""
 STAGES = ("grid", "refine", "reference")
 PROXY = "metabolic_proxy_w_per_kg"
-_DECIMALS = 6  # grid values are rounded to 1e-6, so that 0.05 * 3 is 0.15
 _FINISHED = ("ok", "failed")
 
 
@@ -115,41 +116,8 @@ SPACES = {"gmf": MID_LEVEL, "oracle": MID_LEVEL, "dof": DELAYED_OUTPUT_FEEDBACK}
 
 # --- the grid ---------------------------------------------------------------------------------
 def parse_values(text: str, option: str) -> tuple[float, ...]:
-    """Values from "start:stop:step" (stop included when the steps reach it), a comma-separated
-    list, or both ("0:0.2:0.1,0.5"), rounded to 1e-6, ascending.
-
-    Raises:
-        ValueError: naming `option` and the bad item: not numbers, not finite, step <= 0, start
-            above stop, a repeated value, or more than `MAX_VALUES` values.
-    """
-    values: list[float] = []
-    for item in text.split(","):
-        try:
-            numbers = [float(part) for part in item.strip().split(":")]
-        except ValueError:
-            numbers = []
-        if len(numbers) not in (1, 3) or not all(map(math.isfinite, numbers)):
-            raise ValueError(f"{option} item {item!r} must be a finite number or "
-                             f"start:stop:step (e.g. 0:0.3:0.05)")
-        if len(numbers) == 1:
-            values.append(round(numbers[0], _DECIMALS))
-            continue
-        start, stop, step = numbers
-        if step <= 0:
-            raise ValueError(f"{option} item {item!r}: step {step:g} must be > 0")
-        if start > stop:
-            raise ValueError(f"{option} item {item!r}: start {start:g} is above stop {stop:g}")
-        n = math.floor((stop - start) / step + 1e-9) + 1
-        if n + len(values) > MAX_VALUES:
-            raise ValueError(f"{option} {text!r} gives more than {MAX_VALUES} values; use a "
-                             f"coarser step (and --refine)")
-        values.extend(round(start + i * step, _DECIMALS) for i in range(n))
-    repeated = sorted({v for v in values if values.count(v) > 1})
-    if repeated:
-        raise ValueError(f"{option} {text!r} repeats {', '.join(f'{v:g}' for v in repeated)}")
-    if len(values) > MAX_VALUES:
-        raise ValueError(f"{option} {text!r} gives {len(values)} values; at most {MAX_VALUES}")
-    return tuple(sorted(values))
+    """A grid option's values (`exosim.grids.parse_values`), ascending, at most `MAX_VALUES`."""
+    return tuple(sorted(grids.parse_values(text, option, max_values=MAX_VALUES)))
 
 
 _GRID_FIELDS = ("k_values", "delta_values_s", "kappa_values_nm", "delta_t_values_s")
@@ -212,7 +180,7 @@ class SearchConfig:
         if bad:
             raise ValueError(f"SearchConfig.speeds_m_s: {bad} outside [{low}, {high}] m/s")
         object.__setattr__(self, "speeds_m_s",
-                           tuple(round(float(v), _DECIMALS) for v in self.speeds_m_s))
+                           tuple(round(float(v), DECIMALS) for v in self.speeds_m_s))
         settle_s = SimConfig.settle_s
         if not self.seconds > settle_s:  # also rejects NaN
             raise ValueError(f"SearchConfig.seconds = {self.seconds!r} s must exceed the "
@@ -220,7 +188,7 @@ class SearchConfig:
         if isinstance(self.refine, bool) or not isinstance(self.refine, int) or self.refine < 0:
             raise ValueError(f"SearchConfig.refine = {self.refine!r} must be an integer >= 0")
         for name in _GRID_FIELDS:
-            values = [round(float(v), _DECIMALS) for v in getattr(self, name)]
+            values = [round(float(v), DECIMALS) for v in getattr(self, name)]
             if not values or not all(map(math.isfinite, values)) \
                     or len(set(values)) < len(values):
                 raise ValueError(f"SearchConfig.{name} = {getattr(self, name)!r} must be "
@@ -314,10 +282,10 @@ def refinement(best: tuple[float, float], steps: tuple[float, float],
     A step of 0 (a parameter with one value) keeps that parameter at the best value."""
     axes = []
     for value, step, (low, high) in zip(best, steps, span, strict=True):
-        axes.append(sorted({round(min(max(value + s * step, low), high), _DECIMALS)
+        axes.append(sorted({round(min(max(value + s * step, low), high), DECIMALS)
                             for s in (-1, 0, 1)}))
     period = _control_period_s()
-    delays = sorted({round(round(d / period) * period, _DECIMALS) for d in axes[1]})
+    delays = sorted({round(round(d / period) * period, DECIMALS) for d in axes[1]})
     return [(g, d) for g in axes[0] for d in delays if (g, d) != best]
 
 

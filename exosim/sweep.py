@@ -40,6 +40,7 @@ import numpy as np
 
 from exosim.control import available_controllers, make_controller
 from exosim.executors import Executor, LocalExecutor
+from exosim.grids import DECIMALS, parse_values
 from exosim.io import write_bytes_atomic, write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
 from exosim.sim import CONDITIONS, METRIC_KEYS, SimConfig, SimResult
@@ -66,48 +67,13 @@ SUBJECT_FILE_COLUMNS = ("name", "height_m", "mass_kg", "sex", "seed")
 """Columns of a subjects CSV: height_m and mass_kg required; name (default: the row's label),
 sex (default male) and seed (gait style, default 0) optional."""
 _FINISHED = ("ok", "failed")
-_SPEED_DECIMALS = 6  # speeds are rounded to 1 µm/s, so that 0.5 + 3 * 0.05 is 0.65
 
 
 # --- parsing the command's arguments ------------------------------------------------------------
 def parse_speeds(text: str) -> tuple[float, ...]:
-    """Speeds, m/s, from "start:stop:step" (stop included when the steps reach it), a
-    comma-separated list of speeds, or both ("0.5:1.0:0.25,1.6"); each in [0.5, 1.85].
-
-    Raises:
-        ValueError: naming the malformed item, a speed out of range, a step <= 0, a start above
-            the stop or a repeated speed.
-    """
-    low, high = SPEED_RANGE_M_S
-    speeds: list[float] = []
-    for item in text.split(","):
-        parts = item.strip().split(":")
-        try:
-            numbers = [float(part) for part in parts]
-        except ValueError:
-            numbers = []
-        if len(numbers) not in (1, 3) or not all(math.isfinite(v) for v in numbers):
-            raise ValueError(f"--speeds item {item!r} must be a speed or start:stop:step, in m/s "
-                             f"(e.g. {DEFAULT_SPEEDS})")
-        for value in numbers[:2]:
-            if not low <= value <= high:
-                raise ValueError(f"--speeds item {item!r}: {value:g} m/s is outside the allowed "
-                                 f"range [{low}, {high}] m/s")
-        if len(numbers) == 1:
-            speeds.append(round(numbers[0], _SPEED_DECIMALS))
-            continue
-        start, stop, step = numbers
-        if step <= 0:
-            raise ValueError(f"--speeds item {item!r}: step {step:g} m/s must be > 0")
-        if start > stop:
-            raise ValueError(f"--speeds item {item!r}: start {start:g} m/s is above stop "
-                             f"{stop:g} m/s")
-        n = math.floor((stop - start) / step + 1e-9) + 1
-        speeds.extend(round(start + i * step, _SPEED_DECIMALS) for i in range(n))
-    repeated = sorted({v for v in speeds if speeds.count(v) > 1})
-    if repeated:
-        raise ValueError(f"--speeds {text!r} repeats {', '.join(f'{v:g}' for v in repeated)} m/s")
-    return tuple(speeds)
+    """Speeds, m/s, in the order given, from "start:stop:step" and/or comma-separated values
+    (`exosim.grids.parse_values`), each in [0.5, 1.85]; ValueError naming the bad item."""
+    return parse_values(text, "--speeds", "m/s", SPEED_RANGE_M_S, example=DEFAULT_SPEEDS)
 
 
 def read_subjects(path: str | Path) -> tuple[Subject, ...]:
@@ -219,7 +185,7 @@ class SweepConfig:
             if not values or len(set(keys)) < len(keys):
                 raise ValueError(f"SweepConfig.{name} = {keys!r} must be non-empty and distinct")
         object.__setattr__(self, "speeds_m_s",
-                           tuple(round(float(v), _SPEED_DECIMALS) for v in self.speeds_m_s))
+                           tuple(round(float(v), DECIMALS) for v in self.speeds_m_s))
         low, high = SPEED_RANGE_M_S
         bad = [v for v in self.speeds_m_s if not low <= v <= high]
         if bad:

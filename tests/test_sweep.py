@@ -91,7 +91,7 @@ def test_default_speeds_are_the_study_speeds():
 
 
 @pytest.mark.parametrize("text, message", [
-    ("0.5:1.85", "'0.5:1.85' must be a speed or start:stop:step"),
+    ("0.5:1.85", "'0.5:1.85' must be a number or start:stop:step in m/s"),
     ("fast", "'fast' must be"),
     ("0.4:1.0:0.1", "0.4 m/s is outside the allowed range [0.5, 1.85]"),
     ("1.0,2.0", "2 m/s is outside"),
