@@ -69,8 +69,11 @@ _HUMANOID_TO_OPENSIM = {name: os_name for os_name, (name, _) in _OPENSIM_TO_HUMA
 _UNIT_SUFFIXES = ("rad", "deg", "m", "mm", "cm")
 
 
-def _check_series(where: str, time_name: str, columns: Mapping[str, np.ndarray]) -> None:
-    """Require 1-D equal-length finite columns, >= 2 rows and strictly increasing `time_name`."""
+def _check_series(where: str, time_name: str, columns: Mapping[str, np.ndarray],
+                  may_miss: Sequence[str] = ()) -> None:
+    """Require 1-D equal-length finite columns, >= 2 rows and strictly increasing `time_name`;
+    the columns named in `may_miss` may also hold NaN (a missing value, e.g. the centre of
+    pressure of a foot in swing), never inf."""
     if time_name not in columns:
         raise ValueError(f"{where}: no {time_name!r} column; columns are {list(columns)}")
     time = columns[time_name]
@@ -81,7 +84,8 @@ def _check_series(where: str, time_name: str, columns: Mapping[str, np.ndarray])
     if len(time) < 2:
         raise ValueError(f"{where}: {len(time)} data row(s); at least 2 are needed")
     for name in (time_name, *columns):
-        bad = np.flatnonzero(~np.isfinite(columns[name]))
+        values = columns[name]
+        bad = np.flatnonzero(np.isinf(values) if name in may_miss else ~np.isfinite(values))
         if bad.size:
             i = bad[0]
             at = f", {time_name} = {float(time[i])!r}" if name != time_name else ""
@@ -101,7 +105,8 @@ class Table:
 
     Attributes:
         columns: column name → values (T,), in file order; the time column is `time` (OpenSim,
-            s) or `time_s` (CSV). Validated: finite, >= 2 rows, time strictly increasing.
+            s) or `time_s` (CSV). Validated: >= 2 rows, time finite and strictly increasing,
+            no inf; NaN marks a missing value (`Kinematics` requires its coordinates finite).
         in_degrees: the OpenSim header's `inDegrees` (rotational columns in deg); False for CSV.
         header: the header's `key=value` lines (e.g. `nRows`, `inDegrees`); empty for CSV.
         path: the file read.
@@ -113,7 +118,8 @@ class Table:
     path: str
 
     def __post_init__(self) -> None:
-        _check_series(self.path, self._time_name, self.columns)
+        _check_series(self.path, self._time_name, self.columns,
+                      may_miss=[name for name in self.columns if name != self._time_name])
 
     @property
     def _time_name(self) -> str:
@@ -243,7 +249,8 @@ class Kinematics:
         time_s: time, s (T,), strictly increasing.
         coordinates: humanoid coordinate → values (T,), rad or m (`COORDINATE_UNITS`); absent
             coordinates are simply missing.
-        extras: any other columns (T,), e.g. moments, unconverted (OpenSim: as in the file).
+        extras: any other columns (T,), e.g. moments, unconverted (OpenSim: as in the file); NaN
+            where a value is missing (e.g. `exosim gait`'s centre of pressure in swing).
         source: where the data came from (a path).
     """
 
@@ -267,7 +274,8 @@ class Kinematics:
             raise ValueError(f"{self.source}: names {clashes} used twice (time_s, coordinates, "
                              f"extras)")
         _check_series(self.source, "time_s",
-                      {"time_s": self.time_s, **self.coordinates, **self.extras})
+                      {"time_s": self.time_s, **self.coordinates, **self.extras},
+                      may_miss=list(self.extras))
 
 
 def read_kinematics(path: str | os.PathLike[str],
@@ -300,15 +308,21 @@ def read_kinematics(path: str | os.PathLike[str],
     suffix = Path(path).suffix.lower()
     if suffix in (".mot", ".sto"):
         table = read_opensim_table(path)
+        mapped = _OPENSIM_TO_HUMANOID
         coordinates, extras = _from_opensim(table)
         expected = {name: _HUMANOID_TO_OPENSIM[name] for name in required}
     elif suffix == ".csv":
         table = read_csv_table(path)
+        mapped = _CSV_COLUMNS
         coordinates, extras = _from_csv(table)
         expected = {name: f"{name}_{COORDINATE_UNITS[name]}" for name in required}
     else:
         raise ValueError(f"{where}: unsupported suffix {suffix!r}; allowed: "
                          f"{', '.join(KINEMATICS_SUFFIXES)}")
+    # Coordinates must be finite; other columns may miss values. Checked under the file's names.
+    time_name = "time" if "time" in table.columns else "time_s"
+    _check_series(where, time_name, {name: values for name, values in table.columns.items()
+                                     if name == time_name or name in mapped})
     missing = [column for name, column in expected.items() if name not in coordinates]
     if missing:
         raise ValueError(f"{where}: missing required columns {missing}; the file has "
@@ -331,8 +345,12 @@ def _from_opensim(table: Table) -> tuple[dict[str, np.ndarray], dict[str, np.nda
     return coordinates, extras
 
 
+_CSV_COLUMNS = {f"{name}_{unit}": name for name, unit in COORDINATE_UNITS.items()}
+"""CSV column (humanoid name and unit) → humanoid coordinate."""
+
+
 def _from_csv(table: Table) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    by_column = {f"{name}_{unit}": name for name, unit in COORDINATE_UNITS.items()}
+    by_column = _CSV_COLUMNS
     wrong = {f"{name}{suffix}": name for name in COORDINATE_UNITS
              for suffix in ("", *(f"_{unit}" for unit in _UNIT_SUFFIXES))}
     coordinates, extras = {}, {}
@@ -364,7 +382,8 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
     "4th-order zero-lag Butterworth", 2nd order per pass). `cutoff_hz` is each pass's -3 dB
     frequency, so the gain of both passes there is 0.5 (no cut-off correction). The default 6 Hz is
     the cut-off of OpenSim subject01's inverse-dynamics set-up. Extras are filtered like the
-    coordinates (all columns are treated as continuous signals).
+    coordinates (all columns are treated as continuous signals); extras with missing values
+    (NaN, e.g. a centre of pressure in swing) are not signals and are left out of the result.
 
     Args:
         kin: the trajectory.
@@ -389,7 +408,8 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
         raise ValueError(f"{kin.source}: {t1 - t0} s is shorter than one sample period at "
                          f"{rate_hz} Hz")
     time = t0 + np.arange(n) / rate_hz
-    series = {**kin.coordinates, **kin.extras}
+    extras = {name: values for name, values in kin.extras.items() if np.isfinite(values).all()}
+    series = {**kin.coordinates, **extras}
     shape = (len(series), len(kin.time_s))
     data = np.asarray(list(series.values()), dtype=float).reshape(shape).T
     values = CubicSpline(kin.time_s, data, axis=0)(time)
@@ -400,7 +420,7 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
     resampled = {name: values[:, k].copy() for k, name in enumerate(series)}
     return Kinematics(time_s=time,
                       coordinates={name: resampled[name] for name in kin.coordinates},
-                      extras={name: resampled[name] for name in kin.extras},
+                      extras={name: resampled[name] for name in extras},
                       source=kin.source)
 
 

@@ -179,6 +179,21 @@ def test_malformed_opensim_files_are_rejected(tmp_path: Path, name: str, text: s
     assert str(path) in str(error.value)
 
 
+def test_missing_extras_are_kept_as_nan_but_coordinates_must_be_finite(tmp_path: Path) -> None:
+    path = tmp_path / "gait.csv"  # as `exosim gait` writes: no centre of pressure in swing
+    path.write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad,cop_x_l_m\n"
+                    "0,0.1,0.2,0.05\n0.01,0.1,0.2,nan\n")
+    kin = read_kinematics(path)
+    assert np.isnan(kin.extras["cop_x_l_m"][1]) and kin.coordinates["hip_flexion_r"][1] == 0.2
+    assert resample_and_filter(kin, 200.0, None).extras == {}  # not a signal: left out
+    path.write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad\n0,0.1,0.2\n0.01,nan,0.2\n")
+    with pytest.raises(ValueError, match=r"column 'hip_flexion_l_rad' is not finite \(nan\)"):
+        read_kinematics(path)
+    path.write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad,x\n0,0.1,0.2,1\n0.01,0.1,0.2,inf\n")
+    with pytest.raises(ValueError, match=r"column 'x' is not finite \(inf\)"):
+        read_kinematics(path)
+
+
 @pytest.mark.parametrize(("text", "match"), [
     ("hip_flexion_l_rad,hip_flexion_r_rad\n1,2\n1,2\n", "no 'time_s' column"),
     ("time_s,hip_flexion_l_deg,hip_flexion_r_rad\n0,1,2\n1,1,2\n",
