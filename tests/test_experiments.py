@@ -11,6 +11,7 @@ from scipy import stats
 from test_training import one_torch_thread  # noqa: F401
 
 from controllers.weights import load_weights
+from exosim.cli import main
 from exosim.subject import Subject
 from training.data import Dataset, DatasetConfig, SubjectData, generate
 from training.experiments import (
@@ -184,3 +185,12 @@ def test_body_parameter_share_separates_q_driven_from_idiosyncratic_moments() ->
 def test_bad_experiment_config_is_refused(bad: dict) -> None:
     with pytest.raises(ValueError, match=r"experiment|repeats|methods"):
         ExperimentConfig(**({"experiment": "accuracy"} | bad))
+
+
+def test_train_command_refuses_bad_arguments_before_any_work(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--experiment", "ship", "--methods", "b1", "--data", str(tmp_path / "d"),
+              "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert "methods ['b1'] for experiment 'ship'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "out").exists()

@@ -20,6 +20,12 @@ Output folder:
   finished. A restarted experiment skips every run whose record has the same `key` (SHA-256 of
   dataset hash, split, training config, evaluation stride and frozen base) and the current
   fields, and whose weights file exists.
+  A record holds: `name`, `key`, `estimator`, `method`, `repeat`, `frozen_from` (base run or
+  null), `train_config`, `best_epoch`, `wall_time_s`, `windows_per_s`, `history` (per epoch
+  losses and RMSEs, `training.train.EpochStats`), `train_rmse`, `val_rmse`, `test_rmse`,
+  `decode_rmse`, `val_decode_rmse` (null for b1, b2), `collapse` (`CollapseCheck` or null),
+  `per_speed_rmse`, `per_subject_rmse` and `trace` (`subject`, `speed_m_s`, `time_s`,
+  `true_nm_per_kg`, `estimate_nm_per_kg`: see `TRACE_S`); RMSEs in Nm/kg.
 - `results.json` (`results` below), `report.md` and plots (`training.report`).
 - `gmf_gru.safetensors`: the GRU gmf repeat with the lowest validation RMSE, when trained.
 
@@ -73,9 +79,10 @@ import torch
 from scipy import stats
 from tqdm import tqdm
 
+from controllers.weights import load_weights
 from exosim.io import write_json_atomic
 from training.data import Dataset, DatasetConfig, config_hash, generate, load
-from training.export import export
+from training.export import export, load_model
 from training.models import METHODS, GMFModel
 from training.splits import study_split
 from training.train import (
@@ -288,13 +295,9 @@ def _train_config(config: ExperimentConfig, spec: RunSpec) -> TrainConfig:
 def _load_result(path: Path) -> TrainResult:
     """A frozen base run's model from its weights file, as `train_estimator_on_frozen_gmf`
     takes it (no history)."""
-    from controllers.weights import load_weights
-
     weights = load_weights(path)
     norm = NormStats(weights.x_mean, weights.x_sd, weights.q_mean, weights.q_sd)
-    state = {k: torch.from_numpy(v) for k, v in weights.tensors.items()}
-    state |= {f"norm.{k}": torch.as_tensor(getattr(norm, k), dtype=torch.float32)
-              for k in ("x_mean", "x_sd", "q_mean", "q_sd")}
+    state = {k: v.detach() for k, v in load_model(path).state_dict().items()}
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     train_config = TrainConfig(**{k: v for k, v in weights.train_config.items() if k in fields})
     return TrainResult(config=train_config, architecture=weights.architecture, state=state,
@@ -359,6 +362,7 @@ def _finished_record(folder: Path, spec: RunSpec, key: str) -> dict | None:
 def _export_atomic(result: TrainResult, path: Path) -> None:
     temporary = path.with_name(f".{path.name}.tmp")
     export(result, temporary)
+    os.chmod(temporary, 0o644)  # as exosim.io's atomic writers
     os.replace(temporary, path)
 
 
