@@ -7,6 +7,12 @@
 
 A new moment estimator (GMF, oracle) subclasses `AssistController` and implements `estimate`
 only; if it keeps state of its own it extends `reset` (calling `super().reset(subject, dt)`).
+
+`step` is one pass on Python floats: it reads the hip angles and checks them once (for the
+walking gate and the safety layer alike), and every stage takes and returns floats;
+the tick's only arrays are the estimate (`last_estimate_nm_per_kg`, which `exosim.sim` logs) and
+the command. On two joints a numpy call costs more than the arithmetic (about 0.3 µs standalone,
+twice that inside the closed loop, where the physics between ticks evicts the caches).
 """
 
 from __future__ import annotations
@@ -14,12 +20,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
 
 import numpy as np
 
 from controllers.midlevel import AssistanceParams, MidLevel
-from controllers.safety import SafetyLayer, WalkingDetector
+from controllers.safety import SafetyLayer, WalkingDetector, angles_valid, clip, floats
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
 from exosim.subject import Subject
@@ -27,6 +32,12 @@ from exosim.subject import Subject
 MOMENT_LIMIT_NM_PER_KG = 5.0
 """Estimates are clipped to ±this, Nm/kg, before the mid level: above any walking (1–1.5) or
 running (about 3) hip moment, and it keeps the filter state finite whatever the estimate."""
+
+
+def _bounded(moment_nm_per_kg: float) -> float:
+    """An estimate, Nm/kg, clipped to ±`MOMENT_LIMIT_NM_PER_KG`; 0 when not finite."""
+    return clip(moment_nm_per_kg, MOMENT_LIMIT_NM_PER_KG) if math.isfinite(moment_nm_per_kg) \
+        else 0.0
 
 
 class GuardedController(ABC):
@@ -55,16 +66,21 @@ class GuardedController(ABC):
         self._walking = WalkingDetector(dt)
 
     def step(self, sample: EncoderSample) -> np.ndarray:
-        """Torque command (left, right), Nm, shape (2,)."""
-        torque = self.torque(sample)
-        if not self._walking.step(sample.hip_angle_rad):
-            torque = (0.0, 0.0)
-        return self._safety.step(torque, sample)
+        """Torque command (left, right), Nm, shape (2,).
+
+        One pass on Python floats: the hip angles are read and checked once, for the walking
+        gate and the safety layer alike."""
+        left, right = floats(sample.hip_angle_rad)
+        valid = angles_valid(left, right)
+        torque_left, torque_right = self.torque(sample)
+        if not self._walking.step(left - right if valid else None):
+            torque_left = torque_right = 0.0
+        return np.array(self._safety.step(torque_left, torque_right, sample.time_s, valid))
 
     @abstractmethod
-    def torque(self, sample: EncoderSample) -> np.ndarray | Sequence[float]:
-        """Wanted torque (left, right), Nm, before gate and safety (an array or two floats);
-        runs every tick."""
+    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+        """Wanted torque (left, right), Nm, before gate and safety, as two floats; runs every
+        tick."""
 
 
 class AssistController(GuardedController):
@@ -91,12 +107,12 @@ class AssistController(GuardedController):
         self._mid_level = MidLevel(self.params, dt)
         self.last_estimate_nm_per_kg = np.full(2, np.nan)
 
-    def torque(self, sample: EncoderSample) -> list[float]:
-        mass, limit = self.subject.mass_kg, MOMENT_LIMIT_NM_PER_KG
-        estimate = np.asarray(self.estimate(sample), dtype=float)
+    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+        estimate = self.estimate(sample)
         self.last_estimate_nm_per_kg = estimate  # read by exosim.sim for moment_rmse_nm_per_kg
-        return self._mid_level.values([min(max(m, -limit), limit) * mass if math.isfinite(m)
-                                       else 0.0 for m in estimate.tolist()])
+        left, right = floats(estimate)
+        mass = self.subject.mass_kg
+        return self._mid_level.step(_bounded(left) * mass, _bounded(right) * mass)
 
     @abstractmethod
     def estimate(self, sample: EncoderSample) -> np.ndarray:

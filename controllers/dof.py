@@ -16,17 +16,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from controllers.base import GuardedController
 from controllers.midlevel import DELAY_RANGE_S, DelayLine, check_range
-from controllers.safety import angles_valid
+from controllers.safety import angles_valid, floats
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
 from exosim.subject import Subject
-
-_SIDES = np.array([1.0, -1.0])
-"""tau = kappa · y · (left +1, right −1)."""
 
 
 class DelayedOutputFeedback(GuardedController):
@@ -52,7 +47,7 @@ class DelayedOutputFeedback(GuardedController):
         super().reset(subject, dt)
         self._delay = DelayLine(round(self.delay_s / dt))
 
-    def torque(self, sample: EncoderSample) -> np.ndarray:
-        angle = sample.hip_angle_rad
-        y = math.sin(angle[1] - angle[0]) if angles_valid(angle) else 0.0
-        return self._delay.step(self.kappa_nm * y * _SIDES)
+    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+        left, right = floats(sample.hip_angle_rad)
+        left_nm = self.kappa_nm * (math.sin(right - left) if angles_valid(left, right) else 0.0)
+        return self._delay.step(left_nm, -left_nm)

@@ -2,10 +2,10 @@
 
 Per tick: encoder angles -> `controllers.filters.ScalarDifferentiator` (the same causal low-pass
 and backward differences as the training data's `exosim.sensors.differentiate`) -> (angle,
-velocity, acceleration) of both hips -> the numpy GRU estimator (left input and mirrored right
-input as a batch of two) -> decoder with the wearer's q = [mass, height], as the exact linear
-pieces `Decoder.for_body` finds at reset -> hip moment (left, right), Nm/kg ->
-`AssistController`'s mid level.
+velocity, acceleration) of both hips -> the numpy GRU estimator (both legs in one product, the
+right leg reading the mirrored input) -> decoder with the wearer's q = [mass, height], as the
+exact linear pieces `Decoder.for_body` finds at reset -> hip moment (left, right), Nm/kg ->
+`AssistController`'s mid level. Between the stages the values are Python floats.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from exosim.exo import ExoSpec
 from exosim.subject import Subject
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "weights" / "gmf_gru.safetensors"
+_NO_ESTIMATE = np.full(2, np.nan)
+_NO_ESTIMATE.setflags(write=False)
 
 
 class GMFController(AssistController):
@@ -62,9 +64,8 @@ class GMFController(AssistController):
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:
         """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
-        velocity, acceleration = self._differentiator.step(floats(sample.hip_angle_rad))
-        kinematics = [*self._differentiator.angle, *velocity, *acceleration]  # `CHANNELS` order
+        kinematics = self._differentiator.step(*floats(sample.hip_angle_rad))  # `CHANNELS` order
         if not all(map(math.isfinite, kinematics)):
-            return np.full(2, np.nan)
+            return _NO_ESTIMATE
         left, right = self._estimator.tick(kinematics).tolist()
-        return np.array([self._decode(left), self._decode(right)])
+        return np.array((self._decode(left), self._decode(right)))

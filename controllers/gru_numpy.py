@@ -4,14 +4,15 @@ Gates follow torch.nn.GRU (order r, z, n):
     r = σ(W_ir x + b_ir + W_hr h + b_hr),  z = σ(W_iz x + b_iz + W_hz h + b_hz),
     n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn)),  h' = (1 − z) ⊙ n + z ⊙ h.
 One network gives both legs: the right leg's input is the left/right-mirrored kinematics
-(`MIRROR`), so the two legs run as a batch of two.
+(`MIRROR`), folded into one product for both legs (`_fused_weights`); the hidden state is kept as
+(h + 1) / 2 so that every non-linearity is a logistic function (`_Columns`).
 
 Streaming versus windowed. Training runs the GRU over each window of `window` samples from
 h = 0 and reads the last hidden state. A controller has two ways to follow that:
 - "exact": `window` hidden states per leg, started one tick apart; each tick steps them
   all with the new sample, outputs the one that has now seen exactly `window` samples and restarts
   it from h = 0. The output equals the windowed model at every tick (to float rounding); cost
-  O(window) per tick, but as one matrix product (window rows, both legs side by side).
+  O(window) per tick, but as one matrix product (a column per slot, both legs in each).
 - "streaming" (the GMF controller's default): one hidden state per leg carried forever, O(1)
   per tick. Identical to the windowed
   model for the first `window` ticks (both start from h = 0), then it differs by how much the
@@ -24,12 +25,10 @@ How far "streaming" strays is a property of the trained weights (how fast the GR
 0.5 s: the output over the last 50 samples differs from that over the whole history by 3e-10
 (gmf) and 3e-4 (gmf_invertible), over the last 100 by 5e-17 and 5e-8; max |streaming − exact|
 of M_hat was 4e-15 and 7e-7 Nm/kg, both on held-out synthetic subjects and on OpenSim subject01's
-real hip angles resampled to 100 Hz. Cost per tick (numpy, this shared 2-core machine, old and
-new code interleaved, best of runs; `exosim bench --only controller estimation`): exact 81 µs,
-streaming 6 µs (before the fused product: 97 and 21); a whole `GMFController.step` 98 µs and
-19 µs, with gmf and gmf_invertible weights alike now that the decoder runs as linear pieces
-(before: 167 and 89 µs with gmf weights, 208 and 125 µs with gmf_invertible ones): the budget
-at 100 Hz is 10 ms.
+real hip angles resampled to 100 Hz. Cost per tick (numpy, this shared 2-core machine, best of
+runs; `exosim bench --only controller estimation`): streaming 4.5 µs, exact 81 µs; a whole
+`GMFController.step` about 10 µs (streaming) and 87 µs (exact), with gmf and gmf_invertible
+weights alike (the decoder runs as linear pieces): the budget at 100 Hz is 10 ms.
 For the shipped weights (assets/weights/gmf_gru.safetensors) tests/test_controllers.py checks that
 the streaming GMF controller's estimate stays within 1e-5 Nm/kg of the exact one over a simulated
 walk; check new weights the same way (`streaming_deviation`) or use "exact".
@@ -37,12 +36,14 @@ walk; check new weights the same way (`streaming_deviation`) or use "exact".
 
 from __future__ import annotations
 
-import bisect
 import math
+from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
+from scipy.special import expit
 
 from controllers.weights import CHANNELS, MIRROR, Weights
 
@@ -78,63 +79,75 @@ def _mlp(layers: list[tuple[np.ndarray, np.ndarray]], x: np.ndarray, slope: floa
 
 def _fused_weights(weights: Weights, legs: tuple[np.ndarray, ...]
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The GRU of several legs as one product: W with [x, h_1 .. h_L, 1] W =
-    [a_r / 2 | a_z / 2 | a_nx | a_nh / 2] (each block L·H wide, leg by leg) for raw inputs x,
-    leg l reading x[legs[l]] (the input normalisation folded in); halved where a sigmoid is taken
-    as (1 + tanh(a / 2)) / 2 or multiplies one. And the head V (L·H + 1, L) with
-    [h_1 .. h_L, 1] V = the legs' outputs."""
+    """The GRU of L legs as one product on the column [x; g_1 .. g_L; 1], leg l reading
+    x[legs[l]] of the raw inputs x (the input normalisation folded in), with each hidden state
+    kept as g = (h + 1) / 2 (`_Columns`): W (4·L·H, 6 + L·H + 1) with
+    W [x; g; 1] = [a_r; a_z; 2 a_nx; 2 a_nh] (blocks of L·H rows, leg by leg), where a_r, a_z
+    are the r and z gates' pre-activations, a_nx = W_in x + b_in and a_nh = W_hn h + b_hn. And
+    the head V (L, L·H + 1) with V [g; 1] = the legs' outputs."""
     t = {k: v.astype(np.float64) for k, v in weights.tensors.items()}
-    w_ih = t["estimator.body.gru.weight_ih_l0"].T  # (6, 3H), gates r, z, n
-    w_hh = t["estimator.body.gru.weight_hh_l0"].T  # (H, 3H)
+    w_ih = t["estimator.body.gru.weight_ih_l0"]  # (3H, 6), gates r, z, n
+    w_hh = t["estimator.body.gru.weight_hh_l0"]  # (3H, H)
     b_ih, b_hh = t["estimator.body.gru.bias_ih_l0"], t["estimator.body.gru.bias_hh_l0"]
-    w_x = w_ih / weights.x_sd[:, None]  # W_ih (x - mean) / sd = w_x x + b_x
-    b_x = b_ih - (weights.x_mean / weights.x_sd) @ w_ih
-    n, n_legs = w_hh.shape[0], len(legs)
-    # Per gate block: (input weights, state weights, bias), each with the gate's H columns.
-    blocks = [(0.5 * w_x[:, :n], 0.5 * w_hh[:, :n], 0.5 * (b_x[:n] + b_hh[:n])),
-              (0.5 * w_x[:, n:2 * n], 0.5 * w_hh[:, n:2 * n], 0.5 * (b_x[n:2 * n] + b_hh[n:2 * n])),
-              (w_x[:, 2 * n:], np.zeros((n, n)), b_x[2 * n:]),
-              (np.zeros((N_INPUTS, n)), 0.5 * w_hh[:, 2 * n:], 0.5 * b_hh[2 * n:])]
-    fused = np.zeros((N_INPUTS + n_legs * n + 1, 4 * n_legs * n))
-    head = np.zeros((n_legs * n + 1, n_legs))
+    w_x = w_ih / weights.x_sd  # W_ih (x - mean) / sd = w_x x + b_x
+    b_x = b_ih - w_ih @ (weights.x_mean / weights.x_sd)
+    w_g, b_g = 2.0 * w_hh, b_hh - w_hh.sum(axis=1)  # W_hh h + b_hh = w_g g + b_g
+    w_head, b_head = t["estimator.head.weight"][0], t["estimator.head.bias"][0]
+    n, n_legs = w_hh.shape[1], len(legs)
+    # Per gate block: (input weights, state weights, bias), each with the gate's H rows.
+    blocks = [(w_x[:n], w_g[:n], b_x[:n] + b_g[:n]),
+              (w_x[n:2 * n], w_g[n:2 * n], b_x[n:2 * n] + b_g[n:2 * n]),
+              (2.0 * w_x[2 * n:], np.zeros((n, n)), 2.0 * b_x[2 * n:]),
+              (np.zeros((n, N_INPUTS)), 2.0 * w_g[2 * n:], 2.0 * b_g[2 * n:])]
+    fused = np.zeros((4 * n_legs * n, N_INPUTS + n_legs * n + 1))
+    head = np.zeros((n_legs, n_legs * n + 1))
     for leg, channels in enumerate(legs):
-        h_rows = slice(N_INPUTS + leg * n, N_INPUTS + (leg + 1) * n)
+        state = slice(leg * n, (leg + 1) * n)  # the leg's g in [g_1 .. g_L]
         for block, (w_in, w_state, bias) in enumerate(blocks):
-            columns = slice((block * n_legs + leg) * n, (block * n_legs + leg + 1) * n)
-            fused[channels, columns] = w_in  # x[channels] is the leg's input
-            fused[h_rows, columns] = w_state
-            fused[-1, columns] = bias
-        head[h_rows.start - N_INPUTS:h_rows.stop - N_INPUTS, leg] = t["estimator.head.weight"][0]
-        head[-1, leg] = t["estimator.head.bias"][0]
+            rows = slice((block * n_legs + leg) * n, (block * n_legs + leg + 1) * n)
+            fused[rows, channels] = w_in  # x[channels] is the leg's input
+            fused[rows, N_INPUTS + state.start:N_INPUTS + state.stop] = w_state
+            fused[rows, -1] = bias
+        head[leg, state], head[leg, -1] = 2.0 * w_head, b_head - w_head.sum()
     return fused, head
 
 
-class _Rows:
-    """Rows [x, h, 1] (rows, 6 + n + 1) that the fused product reads, the gates (rows, 4n) it
-    writes, and views of their blocks (n = legs · H); one GRU step updates h in place."""
+class _Columns:
+    """Columns [x; g; 1] (6 + n + 1, slots) that the fused product reads (n = legs · H), the
+    gates (4n, slots) it writes, and views of their blocks (row blocks: contiguous); one GRU step
+    updates g in place.
 
-    def __init__(self, rows: int, n: int) -> None:
-        self.rows = np.zeros((rows, N_INPUTS + n + 1))
-        self.rows[:, -1] = 1.0
-        self.x, self.h = self.rows[:, :N_INPUTS], self.rows[:, N_INPUTS:N_INPUTS + n]
-        self.h_one = self.rows[:, N_INPUTS:]  # [h, 1]: the head reads it
-        self.gates = np.empty((rows, 4 * n))
-        self._rz, self._r, self._z = (self.gates[:, :2 * n], self.gates[:, :n],
-                                      self.gates[:, n:2 * n])
-        self._n_x, self._n_h = self.gates[:, 2 * n:3 * n], self.gates[:, 3 * n:]
+    The hidden state is kept as g = (h + 1) / 2 (h = 0 is g = 1/2; `_fused_weights` folds the
+    change into the weights) so that the GRU's tanh becomes a logistic function like its two
+    gates, tanh(p) = 2σ(2p) − 1, and its update keeps its form: with s = σ(2p) = (n + 1) / 2,
+    h' = n + z ⊙ (h − n) is g' = s + z ⊙ (g − s). Why no tanh: on this machine's AVX-512 CPU,
+    numpy's tanh loop (like OpenBLAS's kernels for a row vector times a matrix) puts the core in
+    a lower-frequency licence for about a millisecond after, which slowed the closed loop's next
+    ten MuJoCo steps by about 8 µs per tick; scipy's `expit` and a matrix times a column vector
+    do not (bench/closed_loop.py measures the loop).
+    """
+
+    def __init__(self, slots: int, n: int) -> None:
+        self.columns = np.zeros((N_INPUTS + n + 1, slots))
+        self.columns[-1] = 1.0
+        self.x, self.g = self.columns[:N_INPUTS], self.columns[N_INPUTS:-1]
+        self.g_one = self.columns[N_INPUTS:]  # [g; 1]: the head reads it
+        self.g[:] = 0.5
+        self.gates = np.empty((4 * n, slots))
+        self._rz, self._r, self._z = self.gates[:2 * n], self.gates[:n], self.gates[n:2 * n]
+        self._n_x, self._n_h = self.gates[2 * n:3 * n], self.gates[3 * n:]
 
     def step(self, fused: np.ndarray) -> None:
-        """h <- (1 − z) ⊙ n + z ⊙ h, from the gates of the current rows (`_fused_weights`)."""
-        np.matmul(self.rows, fused, out=self.gates)
-        np.tanh(self._rz, out=self._rz)
-        self._rz += 1.0  # 2r, 2z
-        self._n_h *= self._r  # r ⊙ (W_hn h + b_hn)
-        self._n_h += self._n_x
-        np.tanh(self._n_h, out=self._n_h)  # n
-        self.h -= self._n_h
-        self.h *= self._z
-        self.h *= 0.5  # z ⊙ (h − n)
-        self.h += self._n_h
+        """g <- s + z ⊙ (g − s), from the gates of the current columns (`_fused_weights`)."""
+        np.dot(fused, self.columns, out=self.gates)
+        expit(self._rz, out=self._rz)  # r, z
+        s, g = self._n_h, self.g
+        s *= self._r  # r ⊙ 2 a_nh
+        s += self._n_x  # 2p
+        expit(s, out=s)  # s = σ(2p) = (n + 1) / 2
+        g -= s
+        g *= self._z
+        g += s
 
 
 class GRUEstimator:
@@ -146,7 +159,7 @@ class GRUEstimator:
 
     A tick is one matrix product for every hidden state (both legs, all slots: the right leg's
     mirroring and the input normalisation live in the weights) and a few in-place element-wise
-    operations on preallocated rows (`_Rows`).
+    operations on preallocated columns (`_Columns`), one column per slot.
     """
 
     def __init__(self, weights: Weights, mode: str = "exact") -> None:
@@ -159,39 +172,43 @@ class GRUEstimator:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r} is not one of {MODES}")
         self.mode = mode
+        self._restarts = mode == "exact"
         self.window = weights.window
         self.hidden = weights.tensors["estimator.body.gru.weight_hh_l0"].shape[1]
         self._one_leg = _fused_weights(weights, (np.arange(N_INPUTS),))
         self._two_legs = _fused_weights(weights, (np.arange(N_INPUTS), MIRROR))
-        self._state = _Rows(self.window if mode == "exact" else 1, 2 * self.hidden)
+        slots = self.window if mode == "exact" else 1
+        self._state = _Columns(slots, 2 * self.hidden)
+        # Where a tick's 6 inputs go: the one column's x, or every slot's (a broadcast).
+        self._inputs = self._state.x[:, 0] if slots == 1 else self._state.x.T
+        self._slots = [self._state.g_one[:, slot] for slot in range(slots)]
         self.reset()
 
     def reset(self) -> None:
         """Back to h = 0 (every slot)."""
-        self._state.h[:] = 0.0
+        self._state.g[:] = 0.5
         self._tick = 0
 
-    def tick(self, kinematics: np.ndarray) -> np.ndarray:
-        """Output (left, right) after this tick's raw kinematics (6,), `CHANNELS` order."""
-        state = self._state
+    def tick(self, kinematics: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Output (left, right) after this tick's raw kinematics (6), `CHANNELS` order."""
         fused, head = self._two_legs
-        state.x[:] = kinematics
-        state.step(fused)
-        slot = self._tick % len(state.rows)
-        out = state.h_one[slot] @ head  # (2,)
-        if self.mode == "exact":
-            state.h[slot] = 0.0  # restarts: has seen `window` samples at tick + window
+        self._inputs[:] = kinematics
+        self._state.step(fused)
+        slot = self._slots[self._tick % len(self._slots)]  # [g; 1] of its (left, right)
+        out = np.dot(head, slot)
+        if self._restarts:
+            slot[:-1] = 0.5  # restarts (h = 0): has seen `window` samples at tick + window
         self._tick += 1
         return out
 
     def windowed(self, x: np.ndarray) -> np.ndarray:
         """Output (batch,) for raw windows x (batch, time, 6), each from h = 0, as in training."""
         fused, head = self._one_leg
-        state = _Rows(len(x), self.hidden)
+        state = _Columns(len(x), self.hidden)
         for t in range(x.shape[1]):
-            state.x[:] = x[:, t]
+            state.x[:] = x[:, t].T
             state.step(fused)
-        return (state.h_one @ head)[:, 0]
+        return (head @ state.g_one)[0]
 
 
 def streaming_deviation(weights: Weights, kinematics: np.ndarray) -> float:
@@ -212,7 +229,7 @@ class PiecewiseLinear:
     intercepts: tuple[float, ...]
 
     def __call__(self, x: float) -> float:
-        i = bisect.bisect_right(self.breaks, x)
+        i = bisect_right(self.breaks, x)
         return self.slopes[i] * x + self.intercepts[i]
 
 

@@ -10,10 +10,7 @@ the study's k = 0.15 and delta = 0.3 s (found by trial on people); the 6 Hz cut-
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
-
-import numpy as np
 
 from controllers.filters import ScalarLowPass
 
@@ -56,63 +53,55 @@ class AssistanceParams:
 
 
 class DelayLine:
-    """Ring buffer giving each tick the input of `ticks` ticks before (zeros before that).
+    """Ring buffer giving each tick the (left, right) input of `ticks` ticks before (zeros before
+    that).
 
     Args:
         ticks: delay in ticks, >= 0.
-        n: number of channels.
     """
 
-    def __init__(self, ticks: int, n: int = 2) -> None:
+    def __init__(self, ticks: int) -> None:
         if ticks < 0:
             raise ValueError(f"ticks = {ticks!r} must be >= 0")
         self.ticks = ticks
-        self._n = n
         self.reset()
 
     def reset(self) -> None:
         """Empty the line (zeros)."""
-        self._buffer = [[0.0] * self._n for _ in range(self.ticks)]
+        self._buffer = [(0.0, 0.0)] * self.ticks
         self._next = 0
 
-    def values(self, x: Sequence[float]) -> list[float]:
-        """The n inputs of `ticks` ticks ago, as floats; stores this tick's `x` (n)."""
-        if self.ticks == 0:
-            return [float(v) for v in x]
-        out = self._buffer[self._next]
-        self._buffer[self._next] = [float(v) for v in x]
-        self._next = (self._next + 1) % self.ticks
+    def step(self, left: float, right: float) -> tuple[float, float]:
+        """The (left, right) input of `ticks` ticks ago; stores this tick's."""
+        if not self.ticks:
+            return left, right
+        i, buffer = self._next, self._buffer
+        out, buffer[i] = buffer[i], (left, right)
+        self._next = i + 1 if i + 1 < self.ticks else 0
         return out
-
-    def step(self, x: np.ndarray) -> np.ndarray:
-        """The input (n,) of `ticks` ticks ago; stores this tick's `x` (n,)."""
-        return np.array(self.values(x))
 
 
 class MidLevel:
-    """tau = lowpass(k · M(t − delta)) on n joints, one control tick at a time.
+    """tau = lowpass(k · M(t − delta)) of both hips, one control tick at a time.
 
     Args:
         params: k, delta, cut-off.
         dt_s: control period, s; delta is rounded to round(delta / dt_s) ticks.
-        n: number of joints.
     """
 
-    def __init__(self, params: AssistanceParams, dt_s: float, n: int = 2) -> None:
+    def __init__(self, params: AssistanceParams, dt_s: float) -> None:
         self.params = params
-        self._delay = DelayLine(round(params.delay_s / dt_s), n)
-        self._lowpass = ScalarLowPass(params.cutoff_hz, 1.0 / dt_s, n)
+        self._gain = params.gain_k
+        self._delay = DelayLine(round(params.delay_s / dt_s))
+        self._lowpass = ScalarLowPass(params.cutoff_hz, 1.0 / dt_s)
 
     def reset(self) -> None:
         """Back to rest: no past moments, filter at zero."""
         self._delay.reset()
         self._lowpass.reset()
 
-    def values(self, moment_nm: Sequence[float]) -> list[float]:
-        """Assistance torque, n floats, Nm, from this tick's moment estimate (n), Nm."""
-        k = self.params.gain_k
-        return self._lowpass.step([k * m for m in self._delay.values(moment_nm)])
-
-    def step(self, moment_nm: Sequence[float]) -> np.ndarray:
-        """Assistance torque (n,), Nm, from this tick's moment estimate (n,), Nm."""
-        return np.array(self.values(moment_nm))
+    def step(self, left_nm: float, right_nm: float) -> tuple[float, float]:
+        """Assistance torque (left, right), Nm, from this tick's moment estimate, Nm."""
+        k = self._gain
+        left, right = self._delay.step(left_nm, right_nm)
+        return self._lowpass.step(k * left, k * right)

@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers.base import GuardedController
 from controllers.midlevel import check_range
-from controllers.safety import angles_valid
+from controllers.safety import angles_valid, floats
 from exosim import reference
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
@@ -151,7 +151,8 @@ class GaitPhaseController(GuardedController):
         d = (np.asarray(phase)[..., None] - self._centres + 0.5) % 1.0 - 0.5  # (..., 2 bumps)
         return np.exp(-0.5 * (d / self.width) ** 2) @ self._peaks_nm
 
-    def torque(self, sample: EncoderSample) -> np.ndarray:
-        angle = sample.hip_angle_rad
-        self.oscillator.step(float(angle[0] - angle[1]) if angles_valid(angle) else None)
-        return self.profile(self.gait_phase())
+    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+        left, right = floats(sample.hip_angle_rad)
+        self.oscillator.step(left - right if angles_valid(left, right) else None)
+        left_nm, right_nm = self.profile(self.gait_phase()).tolist()
+        return left_nm, right_nm

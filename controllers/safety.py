@@ -20,8 +20,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from exosim.control import EncoderSample
-
 ANGLE_RANGE_RAD = (-0.8, 1.8)
 """Plausible hip flexion angles, rad (-46° to 103°): walking spans about -20° to 35°."""
 STALE_AFTER_S = 0.05
@@ -42,23 +40,31 @@ def _check_positive(name: str, value: float) -> None:
         raise ValueError(f"{name} = {value!r} must be a finite number > 0")
 
 
-def _clip(x: float, limit: float) -> float:
-    """x clipped to [-limit, limit]."""
-    return min(max(x, -limit), limit)
-
-
 def floats(values: np.ndarray | Sequence[float]) -> list[float]:
     """`values` as a list of Python floats: the per-tick arithmetic on two joints is fastest on
     them (numpy spends about 0.3 µs per call on arrays of two)."""
     return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
 
 
-def angles_valid(angle_rad: np.ndarray, angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD
-                 ) -> bool:
-    """True if both hip angles (left, right), rad, are finite and inside `angle_range_rad`."""
+def angles_valid(left_rad: float, right_rad: float,
+                 angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD) -> bool:
+    """True if both hip angles, rad, are finite and inside `angle_range_rad`."""
     low, high = angle_range_rad
-    left, right = floats(angle_rad)
-    return low <= left <= high and low <= right <= high  # False for NaN
+    return low <= left_rad <= high and low <= right_rad <= high  # False for NaN
+
+
+def clip(x: float, limit: float) -> float:
+    """x clipped to [-limit, limit] (a conditional expression: a third of the cost of
+    min(max(x, -limit), limit), with the same result for any x but NaN)."""
+    return -limit if x < -limit else limit if x > limit else x
+
+
+def _limited(output_nm: float, command_nm: float, peak_nm: float, max_step_nm: float) -> float:
+    """The next output from `output_nm` toward `command_nm` clipped to ±`peak_nm`, changing by at
+    most `max_step_nm`; `output_nm` again for a non-finite command."""
+    if not math.isfinite(command_nm):
+        return output_nm
+    return clip(output_nm + clip(clip(command_nm, peak_nm) - output_nm, max_step_nm), peak_nm)
 
 
 class SafetyLayer:
@@ -68,14 +74,15 @@ class SafetyLayer:
         peak_torque_nm: torque limit, ±Nm.
         rate_limit_nm_per_s: largest change of the output, Nm/s.
         dt_s: control period, s.
-        angle_range_rad: valid hip angles (low, high), rad.
         stale_after_s: how long the input may stay invalid before the ramp to zero starts, s.
         ramp_down_s: duration of the ramp from the output at the fault to zero, s (longer if the
             rate limit does not allow it).
+
+    The caller checks the hip angles (`angles_valid`) and passes the result to `step`, so that
+    the walking gate and the safety layer share one check.
     """
 
     def __init__(self, peak_torque_nm: float, rate_limit_nm_per_s: float, dt_s: float,
-                 angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD,
                  stale_after_s: float = STALE_AFTER_S, ramp_down_s: float = RAMP_DOWN_S) -> None:
         for name, value in (("peak_torque_nm", peak_torque_nm),
                             ("rate_limit_nm_per_s", rate_limit_nm_per_s), ("dt_s", dt_s),
@@ -83,11 +90,7 @@ class SafetyLayer:
             _check_positive(name, value)
         if not (math.isfinite(stale_after_s) and stale_after_s >= 0):
             raise ValueError(f"stale_after_s = {stale_after_s!r} s must be a finite number >= 0")
-        if not angle_range_rad[0] < angle_range_rad[1]:
-            raise ValueError(f"angle_range_rad = {angle_range_rad!r} must be (low, high), "
-                             "low < high")
         self.peak_torque_nm = peak_torque_nm
-        self.angle_range_rad = angle_range_rad
         self.max_step_nm = rate_limit_nm_per_s * dt_s
         self._ramp_fraction = dt_s / ramp_down_s
         self._grace_ticks = round(stale_after_s / dt_s)
@@ -95,69 +98,61 @@ class SafetyLayer:
 
     def reset(self) -> None:
         """Output zero, no history."""
-        self._out = [0.0, 0.0]
+        self._out = (0.0, 0.0)
         self._last_time_s = -math.inf
         self._bad_ticks = 0
-        self._ramp_step_nm: list[float] | None = None
+        self._ramp_step_nm: tuple[float, float] | None = None
 
     @property
     def tripped(self) -> bool:
         """True while the watchdog ramps (or holds) the output at zero."""
         return self._ramp_step_nm is not None
 
-    def step(self, command_nm: np.ndarray | Sequence[float], sample: EncoderSample
-             ) -> np.ndarray:
-        """Safe torque (left, right), Nm, for this tick's command (two values), Nm, and encoder
-        sample."""
-        command = floats(command_nm)
-        time_s = float(sample.time_s)
+    def step(self, left_nm: float, right_nm: float, time_s: float, angles_ok: bool
+             ) -> tuple[float, float]:
+        """Safe torque (left, right), Nm, for this tick's command (left, right), Nm, the time of
+        its encoder sample, s, and whether the sample's hip angles are valid (`angles_valid`)."""
         fresh = time_s > self._last_time_s  # False for NaN
         if math.isfinite(time_s):
             self._last_time_s = time_s
-        input_ok = fresh and angles_valid(sample.hip_angle_rad, self.angle_range_rad)
-        finite = [math.isfinite(c) for c in command]
-        if input_ok and all(finite):
+        input_ok = fresh and angles_ok
+        out_l, out_r = self._out
+        if input_ok and math.isfinite(left_nm) and math.isfinite(right_nm):
             self._bad_ticks = 0
             self._ramp_step_nm = None
         else:
             self._bad_ticks += 1
-        out = self._out
         if self._bad_ticks > self._grace_ticks:
             if self._ramp_step_nm is None:
-                self._ramp_step_nm = [min(abs(u) * self._ramp_fraction, self.max_step_nm)
-                                      for u in out]
-            for j, step in enumerate(self._ramp_step_nm):
-                out[j] -= _clip(out[j], step)
-        elif input_ok:
+                self._ramp_step_nm = (min(abs(out_l) * self._ramp_fraction, self.max_step_nm),
+                                      min(abs(out_r) * self._ramp_fraction, self.max_step_nm))
+            step_l, step_r = self._ramp_step_nm
+            self._out = out_l - clip(out_l, step_l), out_r - clip(out_r, step_r)
+        elif input_ok:  # a non-finite command entry keeps that joint's last output
             peak, max_step = self.peak_torque_nm, self.max_step_nm
-            for j, c in enumerate(command):
-                if finite[j]:  # a non-finite entry keeps the last output
-                    # _clip inlined: this runs every tick
-                    change = min(max(min(max(c, -peak), peak) - out[j], -max_step), max_step)
-                    out[j] = min(max(out[j] + change, -peak), peak)
-        return np.array(out)
+            self._out = (_limited(out_l, left_nm, peak, max_step),
+                         _limited(out_r, right_nm, peak, max_step))
+        return self._out
 
 
 class WalkingDetector:
     """Walking or standing, from the range of (left − right) hip angle over the last `window_s`.
 
     The difference cancels what both hips do together (pelvic tilt, posture) and doubles the
-    antiphase swing of walking. Samples with invalid angles are ignored; the first valid one
-    fills the whole window. The window's largest and smallest values come from two monotonic
-    queues (a sliding-window maximum: O(1) per tick, where a max and min over the window cost
-    about 2 µs).
+    antiphase swing of walking. Samples with invalid angles are not fed (`step(None)`); the
+    first valid one fills the whole window. The window's largest and smallest values come from
+    two monotonic queues (a sliding-window maximum: O(1) per tick, where a max and min over the
+    window cost about 2 µs).
 
     Args:
         dt_s: control period, s.
         window_s: length of the window, s (one stride, about 1 s, catches a whole swing).
         on_rad: range above which standing turns to walking, rad.
         off_rad: range below which walking turns to standing, rad, <= on_rad.
-        angle_range_rad: valid hip angles (low, high), rad.
     """
 
     def __init__(self, dt_s: float, window_s: float = 1.0, on_rad: float = WALKING_ON_RAD,
-                 off_rad: float = WALKING_OFF_RAD,
-                 angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD) -> None:
+                 off_rad: float = WALKING_OFF_RAD) -> None:
         _check_positive("dt_s", dt_s)
         _check_positive("window_s", window_s)
         if not 0 < off_rad <= on_rad:
@@ -165,7 +160,6 @@ class WalkingDetector:
                              "0 < off_rad <= on_rad")
         self.on_rad = on_rad
         self.off_rad = off_rad
-        self.angle_range_rad = angle_range_rad
         self._size = max(1, round(window_s / dt_s))  # samples in the window
         self.reset()
 
@@ -178,21 +172,24 @@ class WalkingDetector:
         self._highs: deque[tuple[int, float]] = deque()
         self._lows: deque[tuple[int, float]] = deque()
 
-    def step(self, angle_rad: np.ndarray) -> bool:
-        """True while walking, after this tick's hip angles (left, right), rad."""
-        if angles_valid(angle_rad, self.angle_range_rad):
-            difference = float(angle_rad[0] - angle_rad[1])
-            self._index += self._size if self._index < 0 else 1
-            highs, lows, index = self._highs, self._lows, self._index
-            while highs and highs[-1][1] <= difference:
-                highs.pop()
-            highs.append((index, difference))
-            while lows and lows[-1][1] >= difference:
-                lows.pop()
-            lows.append((index, difference))
-            for queue in (highs, lows):  # at most one sample leaves the window per tick
-                if queue[0][0] <= index - self._size:
-                    queue.popleft()
-            spread = highs[0][1] - lows[0][1]
-            self.walking = spread > (self.off_rad if self.walking else self.on_rad)
+    def step(self, difference_rad: float | None) -> bool:
+        """True while walking, after this tick's (left − right) hip angle, rad (None for a sample
+        with invalid angles: nothing changes)."""
+        if difference_rad is None:
+            return self.walking
+        index = self._index = self._index + (self._size if self._index < 0 else 1)
+        highs, lows, oldest = self._highs, self._lows, index - self._size
+        while highs and highs[-1][1] <= difference_rad:
+            highs.pop()
+        while lows and lows[-1][1] >= difference_rad:
+            lows.pop()
+        entry = (index, difference_rad)
+        highs.append(entry)
+        lows.append(entry)
+        if highs[0][0] <= oldest:  # at most one sample leaves the window per tick
+            highs.popleft()
+        if lows[0][0] <= oldest:
+            lows.popleft()
+        spread = highs[0][1] - lows[0][1]
+        self.walking = spread > (self.off_rad if self.walking else self.on_rad)
         return self.walking

@@ -14,7 +14,7 @@ from controllers.dof import DelayedOutputFeedback
 from controllers.midlevel import AssistanceParams, DelayLine, MidLevel
 from controllers.oracle import OracleController
 from controllers.phase import AdaptiveOscillator, GaitPhaseController
-from controllers.safety import SafetyLayer, WalkingDetector
+from controllers.safety import SafetyLayer, WalkingDetector, angles_valid
 from controllers.zero import ZeroController
 from exosim import reference
 from exosim.control import Controller, EncoderSample, make_controller
@@ -56,7 +56,7 @@ def test_midlevel_equals_lfilter_of_the_delayed_scaled_input() -> None:
     params = AssistanceParams(gain_k=0.15, delay_s=0.3, cutoff_hz=6.0)
     mid = MidLevel(params, DT_S)
     moment = np.random.default_rng(0).normal(scale=40.0, size=(400, 2))
-    streamed = np.array([mid.step(m) for m in moment])
+    streamed = np.array([mid.step(*m.tolist()) for m in moment])
     ticks = 30
     delayed = np.vstack([np.zeros((ticks, 2)), moment[:-ticks]])
     expected = lfilter(mid._lowpass.b, mid._lowpass.a, params.gain_k * delayed, axis=0)
@@ -68,7 +68,7 @@ def test_midlevel_delay_is_exact_in_ticks(delay_s: float) -> None:
     mid = MidLevel(AssistanceParams(delay_s=delay_s), DT_S)
     impulse = np.zeros((80, 2))
     impulse[5, 0] = 1.0
-    out = np.array([mid.step(m) for m in impulse])
+    out = np.array([mid.step(*m.tolist()) for m in impulse])
     ticks = round(delay_s / DT_S)
     assert np.flatnonzero(out[:, 0])[0] == 5 + ticks
     assert not out[:, 1].any()
@@ -77,16 +77,17 @@ def test_midlevel_delay_is_exact_in_ticks(delay_s: float) -> None:
 def test_midlevel_dc_gain_is_k_and_reset_forgets() -> None:
     mid = MidLevel(AssistanceParams(gain_k=-0.4, delay_s=0.05), DT_S)
     for _ in range(300):
-        tau = mid.step(np.array([50.0, -20.0]))
+        tau = mid.step(50.0, -20.0)
     np.testing.assert_allclose(tau, [-20.0, 8.0], rtol=1e-9)
     mid.reset()
-    np.testing.assert_array_equal(mid.step(np.array([50.0, -20.0])), [0.0, 0.0])
+    np.testing.assert_array_equal(mid.step(50.0, -20.0), [0.0, 0.0])
 
 
 def test_delay_line_returns_zeros_before_history() -> None:
-    line = DelayLine(3, n=1)
-    out = [float(line.step(np.array([x]))[0]) for x in (1.0, 2.0, 3.0, 4.0, 5.0)]
-    assert out == [0.0, 0.0, 0.0, 1.0, 2.0]
+    line = DelayLine(3)
+    out = [line.step(x, -x) for x in (1.0, 2.0, 3.0, 4.0, 5.0)]
+    assert out == [(0.0, 0.0)] * 3 + [(1.0, -1.0), (2.0, -2.0)]
+    assert DelayLine(0).step(1.0, 2.0) == (1.0, 2.0)
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [
@@ -108,16 +109,22 @@ def test_cutoff_above_nyquist_is_refused_when_used() -> None:
 
 # --- safety layer ------------------------------------------------------------------------------
 
+def safe(safety: SafetyLayer, command: np.ndarray, sample: EncoderSample) -> np.ndarray:
+    """The safety layer's output for a command and an encoder sample, as a controller feeds it."""
+    angles = sample.hip_angle_rad.tolist()
+    return np.array(safety.step(*command.tolist(), sample.time_s, angles_valid(*angles)))
+
+
 def test_watchdog_holds_then_ramps_to_zero_and_recovers() -> None:
     safety = SafetyLayer(peak_torque_nm=20.0, rate_limit_nm_per_s=300.0, dt_s=DT_S)
     command = np.array([12.0, -6.0])
     time = 0.0
     for _ in range(20):
         time += DT_S
-        out = safety.step(command, EncoderSample(time, walking_angles(time)))
+        out = safe(safety, command, EncoderSample(time, walking_angles(time)))
     np.testing.assert_array_equal(out, command)
     frozen = EncoderSample(time, walking_angles(time))  # time does not advance
-    outs = np.array([safety.step(command, frozen) for _ in range(40)])
+    outs = np.array([safe(safety, command, frozen) for _ in range(40)])
     np.testing.assert_array_equal(outs[:5], np.repeat(command[None], 5, axis=0))  # grace 0.05 s
     ramp = outs[5:]
     assert np.all(np.diff(np.abs(ramp), axis=0) <= 0)
@@ -127,7 +134,7 @@ def test_watchdog_holds_then_ramps_to_zero_and_recovers() -> None:
     recovered = []
     for _ in range(10):
         time += DT_S
-        recovered.append(safety.step(command, EncoderSample(time, walking_angles(time))))
+        recovered.append(safe(safety, command, EncoderSample(time, walking_angles(time))))
     assert not safety.tripped
     np.testing.assert_allclose(recovered[0], [3.0, -3.0])  # back within the rate limit
     np.testing.assert_array_equal(recovered[-1], command)
@@ -139,10 +146,10 @@ def test_watchdog_trips_on_invalid_angles(bad_angle: list[float]) -> None:
     time = 0.0
     for _ in range(20):
         time += DT_S
-        safety.step(np.array([5.0, 5.0]), EncoderSample(time, np.array([0.2, 0.1])))
+        safe(safety, np.array([5.0, 5.0]), EncoderSample(time, np.array([0.2, 0.1])))
     for _ in range(40):
         time += DT_S
-        out = safety.step(np.array([5.0, 5.0]), EncoderSample(time, np.array(bad_angle)))
+        out = safe(safety, np.array([5.0, 5.0]), EncoderSample(time, np.array(bad_angle)))
     assert safety.tripped
     np.testing.assert_array_equal(out, [0.0, 0.0])
 
@@ -150,22 +157,27 @@ def test_watchdog_trips_on_invalid_angles(bad_angle: list[float]) -> None:
 def test_non_finite_command_holds_the_last_safe_value() -> None:
     safety = SafetyLayer(20.0, 300.0, DT_S)
     for i in range(10):
-        out = safety.step(np.array([4.0, -2.0]), EncoderSample(i * DT_S, np.array([0.2, 0.1])))
-    out = safety.step(np.array([math.nan, 1e300]), EncoderSample(0.1, np.array([0.2, 0.1])))
+        out = safe(safety, np.array([4.0, -2.0]), EncoderSample(i * DT_S, np.array([0.2, 0.1])))
+    out = safe(safety, np.array([math.nan, 1e300]), EncoderSample(0.1, np.array([0.2, 0.1])))
     np.testing.assert_array_equal(out, [4.0, 1.0])  # held; clipped and rate limited (-2 + 3)
 
 
 # --- walking detector ---------------------------------------------------------------------------
 
+def difference(angle_rad: np.ndarray) -> float:
+    """(left − right) hip angle, rad: the walking detector's input."""
+    return float(angle_rad[0] - angle_rad[1])
+
+
 def test_walking_detector_standing_with_noise_and_walking_on_a_hip_curve() -> None:
     rng = np.random.default_rng(0)
     standing = WalkingDetector(DT_S)
     noise = np.radians(1.0) * rng.standard_normal((1000, 2))
-    assert not any(standing.step(np.radians(5.0) + n) for n in noise)
+    assert not any(standing.step(difference(np.radians(5.0) + n)) for n in noise)
     walking = WalkingDetector(DT_S)
-    decisions = [walking.step(walking_angles(i * DT_S)) for i in range(1000)]
+    decisions = [walking.step(difference(walking_angles(i * DT_S))) for i in range(1000)]
     assert all(decisions[30:])
-    stopped = [walking.step(np.radians([20.0, 20.0]) + n) for n in noise[:200]]
+    stopped = [walking.step(difference(np.radians([20.0, 20.0]) + n)) for n in noise[:200]]
     assert stopped[50] and not stopped[-1]  # standing again after at most one window
 
 

@@ -1,6 +1,7 @@
 """The fast paths equal their references: inverse dynamics' MuJoCo pass and `mj_inverse`, the
-control loop's float filters and `exosim.sensors`, the decoders' linear pieces and the networks,
-the walking detector's queues and its window; the vectorised stance bookkeeping against cases
+control loop's float filters and `exosim.sensors`, the fused GRU step and torch.nn.GRU's
+equations, the decoders' linear pieces and the networks, the walking detector's queues and its
+window, the safety layer's clip and min/max; the vectorised stance bookkeeping against cases
 counted by hand."""
 
 from __future__ import annotations
@@ -12,9 +13,9 @@ import numpy as np
 import pytest
 
 from controllers.filters import ScalarDifferentiator, ScalarLowPass
-from controllers.gru_numpy import Decoder, piecewise_linear
-from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector
-from controllers.weights import BodyRange, expected_shapes, load_weights, save_weights
+from controllers.gru_numpy import Decoder, GRUEstimator, piecewise_linear
+from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, clip
+from controllers.weights import MIRROR, BodyRange, expected_shapes, load_weights, save_weights
 from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
 from exosim.exo import ExoSpec
 from exosim.model import build
@@ -85,9 +86,9 @@ def test_scalar_lowpass_is_exosim_lowpass_bit_for_bit() -> None:
     x = np.random.default_rng(1).normal(scale=30.0, size=(300, 2))
     reference, scalar = LowPass(6.0, 100.0), ScalarLowPass(6.0, 100.0)
     expected = np.array([reference.step(row) for row in x])
-    np.testing.assert_array_equal(np.array([scalar.step(row.tolist()) for row in x]), expected)
+    np.testing.assert_array_equal(np.array([scalar.step(*row.tolist()) for row in x]), expected)
     scalar.reset()
-    np.testing.assert_array_equal(scalar.step(x[0].tolist()), expected[0])
+    np.testing.assert_array_equal(scalar.step(*x[0].tolist()), expected[0])
 
 
 def test_scalar_differentiator_is_the_training_datas_bit_for_bit() -> None:
@@ -100,23 +101,57 @@ def test_scalar_differentiator_is_the_training_datas_bit_for_bit() -> None:
     differentiator = ScalarDifferentiator(100.0)
     streamed = []
     for row in angle:
-        v, a = differentiator.step(row.tolist())
-        streamed.append([*differentiator.angle, *v, *a])
+        streamed.append(differentiator.step(*row.tolist()))
     np.testing.assert_array_equal(np.array(streamed), np.hstack([held, velocity, acceleration]))
 
 
-# ---- decoders as linear pieces ------------------------------------------------------------------
+# ---- the GRU step and the decoders as linear pieces ---------------------------------------------
 
 def _random_weights(method: str, path, seed: int = 0):
-    """A GRU weights file of `method` with random tensors (initialisation-sized)."""
+    """A GRU weights file of `method` with random tensors (initialisation-sized) and input
+    normalisation."""
     arch = architecture("gru", method)
     rng = np.random.default_rng(seed)
     tensors = {name: rng.normal(scale=1.0 / math.sqrt(shape[-1]), size=shape)
                for name, shape in expected_shapes(arch, 100).items()}
-    save_weights(path, tensors, arch, 100.0, 100, np.zeros(6), np.ones(6),
+    x_mean, x_sd = rng.normal(scale=0.2, size=6), rng.uniform(0.5, 20.0, 6)
+    save_weights(path, tensors, arch, 100.0, 100, x_mean, x_sd,
                  np.array([68.0, 1.70]), np.array([10.0, 0.07]),
                  BodyRange((50.0, 90.0), (1.55, 1.85)), {}, "test")
     return load_weights(path)
+
+
+def _textbook_gru(weights, x: np.ndarray) -> np.ndarray:
+    """Estimator output (T,) of one leg's raw inputs x (T, 6), every sample since h = 0, by
+    torch.nn.GRU's equations as written (float64, tanh, no folding)."""
+    t = {k: v.astype(np.float64) for k, v in weights.tensors.items()}
+    w_ih, w_hh = t["estimator.body.gru.weight_ih_l0"], t["estimator.body.gru.weight_hh_l0"]
+    b_ih, b_hh = t["estimator.body.gru.bias_ih_l0"], t["estimator.body.gru.bias_hh_l0"]
+    n = w_hh.shape[1]
+    h, out = np.zeros(n), []
+    for row in (x - weights.x_mean) / weights.x_sd:
+        gi, gh = w_ih @ row + b_ih, w_hh @ h + b_hh
+        r, z = (1.0 / (1.0 + np.exp(-(gi[k * n:(k + 1) * n] + gh[k * n:(k + 1) * n])))
+                for k in (0, 1))
+        h = (1 - z) * np.tanh(gi[2 * n:] + r * gh[2 * n:]) + z * h
+        out.append(t["estimator.head.weight"][0] @ h + t["estimator.head.bias"][0])
+    return np.array(out)
+
+
+def test_streaming_gru_step_is_the_textbook_gru(tmp_path) -> None:
+    """The fused product (both legs, the right one mirrored, normalisation folded in) with the
+    state kept as (h + 1) / 2 and logistic functions only: torch's GRU equations within 1e-12,
+    over 300 ticks of gait-sized kinematics (angles ~0.5 rad, velocities ~3 rad/s,
+    accelerations ~30 rad/s²)."""
+    weights = _random_weights("gmf", tmp_path / "w.safetensors", seed=4)
+    time_s = np.arange(300) / 100.0
+    phase = 2 * np.pi * time_s[:, None] + [0.0, np.pi]  # (T, 2) the legs in antiphase
+    x = np.hstack([0.5 * np.sin(phase), 3.0 * np.cos(phase), -30.0 * np.sin(phase)])
+    estimator = GRUEstimator(weights, "streaming")
+    got = np.array([estimator.tick(row) for row in x])  # (T, 2)
+    np.testing.assert_allclose(got[:, 0], _textbook_gru(weights, x), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], _textbook_gru(weights, x[:, MIRROR]), rtol=0,
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("method", ["b1", "gmf", "gmf_invertible"])
@@ -150,9 +185,16 @@ def test_walking_detector_is_the_range_over_its_window() -> None:
     angles[rng.random(600) < 0.1, 0] = np.nan
     window, walking = [], False
     for angle in angles:
-        if np.isfinite(angle).all():
-            difference = angle[0] - angle[1]
+        difference = float(angle[0] - angle[1]) if np.isfinite(angle).all() else None
+        if difference is not None:
             window = [*(window or [difference] * 20)[1:], difference]
             threshold = WALKING_OFF_RAD if walking else WALKING_ON_RAD
             walking = max(window) - min(window) > threshold
-        assert detector.step(angle) == walking
+        assert detector.step(difference) == walking
+
+
+def test_clip_is_min_max() -> None:
+    values = [-math.inf, -1e300, -20.0, -19.999, -0.0, 0.0, 3.5, 20.0, 20.5, 1e300, math.inf]
+    for limit in (0.5, 20.0):
+        for x in values:
+            assert clip(x, limit) == min(max(x, -limit), limit)
