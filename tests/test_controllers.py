@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.signal import lfilter
 
 from controllers.dof import DelayedOutputFeedback
+from controllers.gmf import GMFController
 from controllers.midlevel import AssistanceParams, DelayLine, MidLevel
 from controllers.oracle import OracleController
 from controllers.phase import AdaptiveOscillator, GaitPhaseController
@@ -350,17 +351,21 @@ def build(name: str, data: st.DataObject) -> Controller:
     if name == "phase":
         return GaitPhaseController(extension_nm=data.draw(st.floats(0.0, 200.0)),
                                    flexion_nm=data.draw(st.floats(0.0, 200.0)), exo=exo)
+    if name == "gmf":  # the shipped weights
+        return GMFController(exo=exo, gain_k=data.draw(st.floats(-1.0, 1.0)),
+                             delay_s=data.draw(st.sampled_from([0.0, 0.02, 0.3])))
     return ZeroController()
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", [*CONTROLLERS, "gmf"])
 @settings(max_examples=2500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_commands_are_finite_bounded_and_rate_limited(name: str, data: st.DataObject) -> None:
-    """4 controllers × 2500 streams = 10 000 cases."""
+    """5 controllers × 2500 streams = 12 500 cases."""
     controller = build(name, data)
     samples = data.draw(encoder_streams(), label="stream")
-    subject = Subject(height_m=1.75, mass_kg=data.draw(st.floats(50.0, 120.0)))
+    heaviest = 80.0 if name == "gmf" else 120.0  # GMF refuses bodies far outside its training
+    subject = Subject(height_m=1.75, mass_kg=data.draw(st.floats(50.0, heaviest)))
     controller.reset(subject, DT_S)
     exo = getattr(controller, "exo", ExoSpec())
     max_step = exo.torque_rate_limit_nm_per_s * DT_S
@@ -374,8 +379,6 @@ def test_shipped_gmf_streaming_estimate_equals_the_windowed_model() -> None:
     """The default (streaming, O(1)) GMF controller against its exact mode, which equals the
     windowed model of training by construction (test_weights), over 12 s of 14-bit encoder
     readings of the reference walk at 1.25 m/s: within 1e-5 Nm/kg at every tick."""
-    from controllers.gmf import GMFController
-
     time_s = np.arange(1200) * DT_S
     angles, _ = reference_hip_signal(time_s, 0.95)
     readings = np.round(angles / (2 * np.pi / 2**14)) * (2 * np.pi / 2**14)
