@@ -256,3 +256,10 @@ def test_step_and_advance_give_the_same_run_and_a_copy_continues_it(family):
                      "hip_moment_est_nm_per_kg"):
             np.testing.assert_array_equal(getattr(result, name), getattr(expected, name))
         assert result.metrics == pytest.approx(expected.metrics, nan_ok=True, rel=0, abs=0)
+
+
+def test_gmf_weights_of_another_rate_are_refused():
+    """The shipped weights were trained at 100 Hz; a 200 Hz control loop must not use them."""
+    with pytest.raises(ValueError, match=r"trained at 100(\.0)? Hz, used at 200(\.0)? Hz"):
+        simulate(SimConfig(condition="assist-on", controller="gmf", control_rate_hz=200.0,
+                           seconds=3.0))
