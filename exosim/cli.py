@@ -234,7 +234,8 @@ def cmd_train(args: argparse.Namespace) -> None:
     from training.experiments import experiment_config, prepare_dataset, run_experiment
 
     config = experiment_config(args.experiment, args.repeats, args.quick, args.seed,
-                               tuple(args.methods) if args.methods else None, args.device)
+                               tuple(args.methods) if args.methods else None, args.device,
+                               args.folds, args.fold)
     dataset = prepare_dataset(args.data, args.quick)
     results = run_experiment(config, dataset, args.out)
     rows = [(estimator, method, f"{s['test_rmse_mean']:.4f}",
@@ -555,6 +556,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="dataset folder (loaded as it is, or generated there); default: "
                             "generated once in $EXOSIM_CACHE or ~/.cache/exosim")
     train.add_argument("--seed", type=int, default=0, help="seed of the split and repeat 0")
+    train.add_argument("--folds", type=int, default=0,
+                       help="0: the study's t-SNE split (default); K >= 2: leave-subjects-out "
+                            "K-fold, testing on fold --fold")
+    train.add_argument("--fold", type=int, default=0, help="the held-out fold, 0 .. K-1")
     train.add_argument("--device", choices=("cpu", "cuda", "auto"), default="auto")
     train.add_argument("--out", type=Path, required=True, help="experiment folder")
     train.set_defaults(func=cmd_train)

@@ -19,6 +19,7 @@ from training.experiments import (
     SHIPPED_WEIGHTS,
     Budget,
     ExperimentConfig,
+    make_splits,
     paired_tests,
     plan,
     run_experiment,
@@ -179,11 +180,23 @@ def test_body_parameter_share_separates_q_driven_from_idiosyncratic_moments() ->
     assert 0.002 < idiosyncratic["between_subject_share"] < 0.06
 
 
+def test_leave_subjects_out_folds_hold_out_each_subject_once(dataset: Dataset) -> None:
+    held_out = []
+    for fold in range(2):
+        splits = make_splits(dataset, seed=3, window=100, eval_stride=20, folds=2, fold=fold)
+        assert not set(splits.train_ids) & set(splits.test_ids)
+        assert set(splits.train_ids) | set(splits.test_ids) == set(dataset.subject_ids)
+        assert set(np.unique(splits.test.subjects)) == set(splits.test_ids)
+        held_out += splits.test_ids
+    assert sorted(held_out) == sorted(dataset.subject_ids)
+
+
 @pytest.mark.parametrize("bad", [{"experiment": "speed"}, {"repeats": 0},
                                  {"experiment": "ship", "methods": ("b1",)},
-                                 {"methods": ("gmf", "gmf")}, {"methods": ()}])
+                                 {"methods": ("gmf", "gmf")}, {"methods": ()},
+                                 {"folds": 1}, {"folds": 3, "fold": 3}, {"fold": 1}])
 def test_bad_experiment_config_is_refused(bad: dict) -> None:
-    with pytest.raises(ValueError, match=r"experiment|repeats|methods"):
+    with pytest.raises(ValueError, match=r"experiment|repeats|methods|folds"):
         ExperimentConfig(**({"experiment": "accuracy"} | bad))
 
 

@@ -95,7 +95,15 @@ from training.train import (
     train,
     train_estimator_on_frozen_gmf,
 )
-from training.windows import LEFT, NormStats, Recording, WindowSet, build_windows, split_time_blocks
+from training.windows import (
+    LEFT,
+    NormStats,
+    Recording,
+    WindowSet,
+    build_windows,
+    leave_subjects_out_folds,
+    split_time_blocks,
+)
 
 EXPERIMENTS = ("accuracy", "generalization", "ship")
 RESULTS_VERSION = 1
@@ -159,6 +167,10 @@ class ExperimentConfig:
         device: "cpu", "cuda" or "auto".
         num_threads: torch CPU threads (None: torch's default).
         batch_size: windows per Adam step.
+        folds: 0 for the study's t-SNE split; K >= 2 for leave-subjects-out K-fold
+            (`training.windows.leave_subjects_out_folds`, shuffled by `seed`), testing on the
+            subjects of fold `fold` and training + validating on the others.
+        fold: which fold is held out, 0 <= fold < folds.
     """
 
     experiment: str
@@ -169,12 +181,18 @@ class ExperimentConfig:
     device: str = "auto"
     num_threads: int | None = 1
     batch_size: int = 256
+    folds: int = 0
+    fold: int = 0
 
     def __post_init__(self) -> None:
         if self.experiment not in EXPERIMENTS:
             raise ValueError(f"experiment {self.experiment!r} is not one of {EXPERIMENTS}")
         if self.repeats < 1 or self.seed < 0:
             raise ValueError(f"repeats = {self.repeats} must be >= 1 and seed = {self.seed} >= 0")
+        if not ((self.folds == 0 and self.fold == 0) or (self.folds >= 2
+                                                          and 0 <= self.fold < self.folds)):
+            raise ValueError(f"folds = {self.folds}, fold = {self.fold}: give folds = 0 (the "
+                             f"study's split) or folds >= 2 with 0 <= fold < folds")
         methods = DEFAULT_METHODS[self.experiment] if self.methods is None else self.methods
         allowed = ("gmf",) if self.experiment == "ship" else METHODS
         bad = [m for m in methods if m not in allowed]
@@ -186,13 +204,14 @@ class ExperimentConfig:
 
 def experiment_config(experiment: str, repeats: int | None = None, quick: bool = False,
                       seed: int = 0, methods: tuple[str, ...] | None = None,
-                      device: str = "auto") -> ExperimentConfig:
+                      device: str = "auto", folds: int = 0, fold: int = 0) -> ExperimentConfig:
     """The configuration `exosim train` runs: `FULL` (`SHIP` for ship) or `QUICK` budget; repeats
     default to 5 (`QUICK_REPEATS` with `quick`, 1 for ship)."""
     if repeats is None:
         repeats = 1 if experiment == "ship" else QUICK_REPEATS if quick else 5
     budget = QUICK if quick else SHIP if experiment == "ship" else FULL
-    return ExperimentConfig(experiment, repeats, seed, methods, budget, device)
+    return ExperimentConfig(experiment, repeats, seed, methods, budget, device, folds=folds,
+                            fold=fold)
 
 
 def default_dataset_config(quick: bool) -> DatasetConfig:
@@ -265,17 +284,24 @@ class Splits:
     trace: Recording
 
 
-def make_splits(dataset: Dataset, seed: int, window: int, eval_stride: int) -> Splits:
-    """The study's split of `dataset` (module docstring)."""
-    split = study_split(dataset, seed=seed)
-    train_recordings = dataset.recordings(split.train_ids)
+def make_splits(dataset: Dataset, seed: int, window: int, eval_stride: int, folds: int = 0,
+                fold: int = 0) -> Splits:
+    """The study's split of `dataset` (module docstring), or with `folds` >= 2 fold `fold` of a
+    leave-subjects-out K-fold (`ExperimentConfig.folds`)."""
+    if folds:
+        train_ids, test_ids = leave_subjects_out_folds(list(dataset.subject_ids), folds,
+                                                       seed)[fold]
+    else:
+        split = study_split(dataset, seed=seed)
+        train_ids, test_ids = split.train_ids, split.test_ids
+    train_recordings = dataset.recordings(train_ids)
     block_s = min(len(r.kinematics) for r in train_recordings) / dataset.config.rate_hz / 5
     train_set, val_set = split_time_blocks(train_recordings, 0.2, block_s, window)
     _, val_eval = split_time_blocks(train_recordings, 0.2, block_s, window, stride=eval_stride)
-    test_recordings = dataset.recordings(split.test_ids)
-    first = [r for r in test_recordings if r.subject_id == split.test_ids[0]]
+    test_recordings = dataset.recordings(test_ids)
+    first = [r for r in test_recordings if r.subject_id == test_ids[0]]
     trace = min(first, key=lambda r: abs(float(np.median(r.speed_m_s)) - TRACE_SPEED_M_S))
-    return Splits(split.train_ids, split.test_ids, train_set, val_set, val_eval,
+    return Splits(tuple(train_ids), tuple(test_ids), train_set, val_set, val_eval,
                   build_windows(test_recordings, window, eval_stride), trace)
 
 
@@ -472,7 +498,8 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
     runs.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     window = TrainConfig().window
-    splits = make_splits(dataset, config.seed, window, config.budget.eval_stride)
+    splits = make_splits(dataset, config.seed, window, config.budget.eval_stride, config.folds,
+                         config.fold)
     base = {"dataset": dataset.config_hash, "train_ids": splits.train_ids,
             "test_ids": splits.test_ids, "eval_stride": config.budget.eval_stride}
     records: dict[str, dict] = {}
