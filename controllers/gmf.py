@@ -1,6 +1,6 @@
 """The study's controller with the GMF high level: M_hat = D(E(X), q) from encoder angles.
 
-Per tick: encoder angles -> `controllers.filters.ScalarDifferentiator` (the same causal low-pass
+Per tick: encoder angles -> `exosim.sensors.Differentiator` (the same causal low-pass
 and backward differences as the training data's `exosim.sensors.differentiate`) -> (angle,
 velocity, acceleration) of both hips -> the numpy GRU estimator (both legs in one product, the
 right leg reading the mirrored input) -> decoder with the wearer's q = [mass, height], as the
@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from controllers.base import AssistController
-from controllers.filters import ScalarDifferentiator
 from controllers.gru_numpy import Decoder, GRUEstimator
 from controllers.midlevel import AssistanceParams
 from controllers.safety import floats
 from controllers.weights import check_body_parameters, check_rate, load_weights
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
+from exosim.sensors import Differentiator
 from exosim.subject import Subject
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "weights" / "gmf_gru.safetensors"
@@ -59,7 +59,7 @@ class GMFController(AssistController):
         check_rate(self.weights, 1.0 / dt)
         check_body_parameters(self.weights, subject.mass_kg, subject.height_m)
         self._decode = self._decoder.for_body(subject.body_parameters)  # q = [mass kg, height m]
-        self._differentiator = ScalarDifferentiator(1.0 / dt)
+        self._differentiator = Differentiator(1.0 / dt)
         self._estimator.reset()
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:

@@ -1,10 +1,10 @@
 """The mid level of the study's controller: tau(t) = lowpass(k · M_hat(t − delta)).
 
 `M_hat` is the high level's hip moment estimate in Nm (the per-kg estimate times body mass); the
-low-pass is a 2nd-order Butterworth (`controllers.filters.ScalarLowPass`, the float twin of
-`exosim.sensors.LowPass`), so the DC gain is k. Both stages work on Python floats: on two joints
-numpy's per-call overhead would cost more than the arithmetic. Defaults are
-the study's k = 0.15 and delta = 0.3 s (found by trial on people); the 6 Hz cut-off is ours.
+low-pass is a 2nd-order Butterworth (`exosim.sensors.LowPass`), so the DC gain is k. Both
+stages work on Python floats: on two joints numpy's per-call overhead would cost more than the
+arithmetic. Defaults are the study's k = 0.15 and delta = 0.3 s (found by trial on people); the
+6 Hz cut-off is ours.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.filters import ScalarLowPass
+from exosim.sensors import LowPass
 
 GAIN_RANGE = (-1.0, 1.0)
 """Allowed k: the exo never gives more than the person's own moment."""
@@ -93,7 +93,7 @@ class MidLevel:
         self.params = params
         self._gain = params.gain_k
         self._delay = DelayLine(round(params.delay_s / dt_s))
-        self._lowpass = ScalarLowPass(params.cutoff_hz, 1.0 / dt_s)
+        self._lowpass = LowPass(params.cutoff_hz, 1.0 / dt_s)
 
     def reset(self) -> None:
         """Back to rest: no past moments, filter at zero."""

@@ -18,6 +18,7 @@ finite angle, and its outputs before that are NaN.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -133,35 +134,6 @@ def butterworth_lowpass(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, n
     return b, a
 
 
-class LowPass:
-    """Streaming 2nd-order Butterworth low-pass on n channels (direct form II transposed).
-
-    Same operations, in the same order, as `scipy.signal.lfilter`, so the outputs are identical.
-    Starts at rest (zero state).
-    """
-
-    def __init__(self, cutoff_hz: float, rate_hz: float, n: int = 2) -> None:
-        self.b, self.a = butterworth_lowpass(cutoff_hz, rate_hz)
-        self._zi = lfilter_zi(self.b, self.a)  # (2,), steady state for a unit input
-        self._z = np.zeros((2, n))
-
-    def reset(self) -> None:
-        """Back to rest."""
-        self._z[:] = 0.0
-
-    def settle(self, value: np.ndarray | float, channels: np.ndarray | slice = slice(None)) -> None:
-        """Put `channels` in the steady state of a constant input `value`."""
-        self._z[:, channels] = self._zi[:, None] * value
-
-    def step(self, x: np.ndarray) -> np.ndarray:
-        """Filtered value (n,) of this tick's input `x` (n,)."""
-        b, a, z = self.b, self.a, self._z
-        y = z[0] + b[0] * x
-        z[0] = z[1] + x * b[1] - y * a[1]
-        z[1] = x * b[2] - y * a[2]
-        return y
-
-
 def _hold_last_finite(x: np.ndarray) -> np.ndarray:
     """`x` (T,) with each non-finite entry replaced by the last finite one before (NaN if none)."""
     index = np.maximum.accumulate(np.where(np.isfinite(x), np.arange(len(x)), -1))
@@ -192,41 +164,91 @@ def differentiate(angle_rad: np.ndarray, rate_hz: float, cutoff_hz: float = DERI
     return held, velocity, acceleration
 
 
+class LowPass:
+    """Streaming 2nd-order Butterworth low-pass of the two hips (left, right), direct form II
+    transposed: the operations of `scipy.signal.lfilter`, in the same order, so the outputs are
+    identical. Starts at rest. Python floats, not numpy: on two values numpy spends about 0.3 µs
+    per call on overhead where the arithmetic takes a few tens of ns.
+
+    Attributes:
+        b, a: the filter's coefficients (`exosim.sensors.butterworth_lowpass`).
+    """
+
+    def __init__(self, cutoff_hz: float, rate_hz: float) -> None:
+        self.b, self.a = butterworth_lowpass(cutoff_hz, rate_hz)
+        self._coefficients = (*self.b.tolist(), *self.a[1:].tolist())  # b0, b1, b2, a1, a2
+        self._zi = lfilter_zi(self.b, self.a).tolist()  # steady state for a unit input
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest."""
+        self._state = (0.0, 0.0, 0.0, 0.0)  # z0, z1 of the left input, then of the right
+
+    def settle(self, side: int, value: float) -> None:
+        """Put `side` (0 left, 1 right) in the steady state of a constant input `value`."""
+        state = list(self._state)
+        state[2 * side:2 * side + 2] = self._zi[0] * value, self._zi[1] * value
+        self._state = tuple(state)
+
+    def step(self, left: float, right: float) -> tuple[float, float]:
+        """Filtered (left, right) of this tick's inputs."""
+        (b0, b1, b2, a1, a2), (z0_l, z1_l, z0_r, z1_r) = self._coefficients, self._state
+        y_l = z0_l + b0 * left
+        y_r = z0_r + b0 * right
+        self._state = (z1_l + left * b1 - y_l * a1, left * b2 - y_l * a2,
+                       z1_r + right * b1 - y_r * a1, right * b2 - y_r * a2)
+        return y_l, y_r
+
+
 class Differentiator:
-    """`differentiate` one tick at a time, for the control loop.
+    """`differentiate` one tick at a time, for the control loop: angle, velocity and
+    acceleration of both hips (dropped angles held, each joint's filter settled at its first
+    finite angle, NaN before), on Python floats like `LowPass`.
 
     Args:
         rate_hz: sampling rate, Hz.
         cutoff_hz: low-pass cut-off, Hz, in (0, rate_hz / 2).
-        n: number of channels.
 
     Attributes:
-        angle: the last angle used (dropped samples held), rad, (n,); NaN before the first.
+        angle: the last angles used (left, right), dropped samples held, rad; NaN before the
+            first finite one.
     """
 
-    def __init__(self, rate_hz: float, cutoff_hz: float = DERIVATIVE_CUTOFF_HZ, n: int = 2) -> None:
+    def __init__(self, rate_hz: float, cutoff_hz: float = DERIVATIVE_CUTOFF_HZ) -> None:
         self.rate_hz = rate_hz
-        self._lowpass = LowPass(cutoff_hz, rate_hz, n)
-        self._n = n
+        self._lowpass = LowPass(cutoff_hz, rate_hz)
         self.reset()
 
     def reset(self) -> None:
         """Forget all history."""
-        self.angle = np.full(self._n, np.nan)
-        self._filtered = np.full(self._n, np.nan)
-        self._velocity = np.full(self._n, np.nan)
+        self._lowpass.reset()
+        self.angle = (math.nan, math.nan)
+        self._last = (math.nan, math.nan, math.nan, math.nan)  # filtered, velocity (l, r)
+        self._started = False
 
-    def step(self, angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(velocity rad/s, acceleration rad/s²), each (n,), after this tick's angle (n,), rad."""
-        finite = np.isfinite(angle_rad)
-        starting = finite & np.isnan(self.angle)
-        self.angle = np.where(finite, angle_rad, self.angle)
-        if starting.any():
-            self._lowpass.settle(self.angle[starting], starting)
-            self._filtered = np.where(starting, self.angle, self._filtered)
-            self._velocity = np.where(starting, 0.0, self._velocity)
-        filtered = self._lowpass.step(self.angle)
-        velocity = (filtered - self._filtered) * self.rate_hz
-        acceleration = (velocity - self._velocity) * self.rate_hz
-        self._filtered, self._velocity = filtered, velocity
-        return velocity, acceleration
+    def _hold(self, left: float, right: float) -> tuple[float, float]:
+        """The angles to use for this tick's readings: a non-finite one replaced by the joint's
+        last angle, a joint's first finite one settling its filter."""
+        angle, last = list(self.angle), list(self._last)
+        for side, value in enumerate((left, right)):
+            if math.isfinite(value):
+                if math.isnan(angle[side]):  # the joint's first finite angle
+                    self._lowpass.settle(side, value)
+                    last[side], last[2 + side] = value, 0.0
+                angle[side] = value
+        self._last = tuple(last)
+        self._started = not any(map(math.isnan, angle))
+        return angle[0], angle[1]
+
+    def step(self, left: float, right: float) -> tuple[float, float, float, float, float, float]:
+        """(angle l, angle r rad, velocity l, r rad/s, acceleration l, r rad/s²) after this
+        tick's readings (left, right), rad (the estimator's channel order)."""
+        if not (self._started and math.isfinite(left) and math.isfinite(right)):
+            left, right = self._hold(left, right)
+        self.angle = (left, right)
+        filtered_l, filtered_r = self._lowpass.step(left, right)
+        rate, (last_l, last_r, last_velocity_l, last_velocity_r) = self.rate_hz, self._last
+        velocity_l, velocity_r = (filtered_l - last_l) * rate, (filtered_r - last_r) * rate
+        self._last = (filtered_l, filtered_r, velocity_l, velocity_r)
+        return (left, right, velocity_l, velocity_r,
+                (velocity_l - last_velocity_l) * rate, (velocity_r - last_velocity_r) * rate)

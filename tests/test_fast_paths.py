@@ -11,15 +11,15 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
-from controllers.filters import ScalarDifferentiator, ScalarLowPass
 from controllers.gru_numpy import Decoder, GRUEstimator, piecewise_linear
 from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, clip
 from controllers.weights import MIRROR, BodyRange, expected_shapes, load_weights, save_weights
 from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
 from exosim.exo import ExoSpec
 from exosim.model import build
-from exosim.sensors import LowPass, differentiate
+from exosim.sensors import Differentiator, LowPass, differentiate
 from exosim.subject import Subject
 from training.models import architecture
 
@@ -82,23 +82,23 @@ def test_load_shares_pass_from_the_trailing_to_the_leading_foot() -> None:
 
 # ---- the control loop's filters -----------------------------------------------------------------
 
-def test_scalar_lowpass_is_exosim_lowpass_bit_for_bit() -> None:
+def test_lowpass_restarts_at_rest_after_reset() -> None:
     x = np.random.default_rng(1).normal(scale=30.0, size=(300, 2))
-    reference, scalar = LowPass(6.0, 100.0), ScalarLowPass(6.0, 100.0)
-    expected = np.array([reference.step(row) for row in x])
-    np.testing.assert_array_equal(np.array([scalar.step(*row.tolist()) for row in x]), expected)
-    scalar.reset()
-    np.testing.assert_array_equal(scalar.step(*x[0].tolist()), expected[0])
+    lowpass = LowPass(6.0, 100.0)
+    expected = lfilter(lowpass.b, lowpass.a, x, axis=0)
+    np.testing.assert_array_equal(np.array([lowpass.step(*row.tolist()) for row in x]), expected)
+    lowpass.reset()
+    np.testing.assert_array_equal(lowpass.step(*x[0].tolist()), expected[0])
 
 
-def test_scalar_differentiator_is_the_training_datas_bit_for_bit() -> None:
+def test_streaming_differentiator_is_the_training_datas_bit_for_bit() -> None:
     """Dropped readings (held), a joint that starts late: as `exosim.sensors.differentiate`."""
     rng = np.random.default_rng(2)
     angle = 0.4 * np.sin(np.linspace(0, 12, 400))[:, None] + 0.01 * rng.normal(size=(400, 2))
     angle[:7, 1] = np.nan  # the right encoder's first readings are missing
     angle[rng.random((400, 2)) < 0.05] = np.nan
     held, velocity, acceleration = differentiate(angle, 100.0)
-    differentiator = ScalarDifferentiator(100.0)
+    differentiator = Differentiator(100.0)
     streamed = []
     for row in angle:
         streamed.append(differentiator.step(*row.tolist()))

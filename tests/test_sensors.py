@@ -97,7 +97,7 @@ def test_bad_arguments_raise() -> None:
 def test_lowpass_equals_lfilter() -> None:
     x = np.random.default_rng(0).normal(size=(500, 2))
     lowpass = LowPass(6.0, RATE_HZ)
-    streamed = np.array([lowpass.step(row) for row in x])
+    streamed = np.array([lowpass.step(*row.tolist()) for row in x])
     np.testing.assert_array_equal(streamed, lfilter(lowpass.b, lowpass.a, x, axis=0))
 
 
@@ -109,9 +109,9 @@ def test_differentiator_equals_differentiate_with_dropouts() -> None:
     reading[50, 0] = np.inf
     held, velocity, acceleration = differentiate(reading, RATE_HZ)
     differentiator = Differentiator(RATE_HZ)
-    streamed = [differentiator.step(row) for row in reading]
-    np.testing.assert_array_equal(np.array([v for v, _ in streamed]), velocity)
-    np.testing.assert_array_equal(np.array([a for _, a in streamed]), acceleration)
+    streamed = np.array([differentiator.step(*row.tolist()) for row in reading])  # (T, 6)
+    np.testing.assert_array_equal(streamed[:, 2:4], velocity)
+    np.testing.assert_array_equal(streamed[:, 4:6], acceleration)
     np.testing.assert_array_equal(differentiator.angle, held[-1])
     assert np.isnan(velocity[:7, 1]).all() and np.isfinite(velocity[7:]).all()
     assert np.isfinite(held[7:]).all() and held[50, 0] == held[49, 0]

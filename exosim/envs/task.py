@@ -235,8 +235,9 @@ class HipExoTask:
     def _reading(self, sample: EncoderSample) -> tuple[np.ndarray, np.ndarray]:
         """(angle rad, velocity rad/s) of a sample, clipped to the bounds; 0 for a joint whose
         encoder has not given a reading yet (NaN)."""
-        velocity, _ = self._differentiator.step(sample.hip_angle_rad)
-        angle = self._differentiator.angle
+        left, right, velocity_l, velocity_r, _, _ = self._differentiator.step(
+            *sample.hip_angle_rad.tolist())
+        angle, velocity = np.array([left, right]), np.array([velocity_l, velocity_r])
         return (np.clip(np.where(np.isfinite(angle), angle, 0.0), -ANGLE_BOUND_RAD,
                         ANGLE_BOUND_RAD),
                 np.clip(np.where(np.isfinite(velocity), velocity, 0.0), -VELOCITY_BOUND_RAD_S,
