@@ -20,6 +20,15 @@ def _add_subject_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the gait style")
 
 
+def _names(text: str, option: str, allowed: tuple[str, ...], refusal: str) -> tuple[str, ...]:
+    """The comma-separated names of `text`; ValueError naming those not in `allowed`."""
+    names = tuple(name.strip() for name in text.split(","))
+    unknown = [name for name in names if name not in allowed]
+    if unknown:
+        raise ValueError(f"{option} {text!r}: {unknown} {refusal} {', '.join(allowed)}")
+    return names
+
+
 def _subject(args: argparse.Namespace) -> Subject:
     return Subject(height_m=args.height, mass_kg=args.mass, sex=args.sex, seed=args.seed)
 
@@ -367,11 +376,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     from exosim.sweep import SweepConfig, parse_speeds, resolve_subjects, run_sweep
     from exosim.sweep_report import COMPARISON_NAMES, STUDY_CHANGES_PCT, SUMMARY_FILE, sweep_arrays
 
-    conditions = tuple(c.strip() for c in args.conditions.split(","))
-    unknown = [c for c in conditions if c not in CONDITIONS]
-    if unknown:
-        raise ValueError(f"--conditions {args.conditions!r}: {unknown} not in "
-                         f"{', '.join(CONDITIONS)}")
+    conditions = _names(args.conditions, "--conditions", CONDITIONS, "not in")
     config = SweepConfig(subjects=resolve_subjects(args.subjects),
                          speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
                          controller=args.controller,
@@ -410,11 +415,8 @@ def cmd_tune(args: argparse.Namespace) -> None:
     from exosim.executors import make_executor
     from exosim.sweep import parse_speeds
 
-    controllers = tuple(c.strip() for c in args.controller.split(","))
-    unknown = [c for c in controllers if c not in SPACES]
-    if unknown:
-        raise ValueError(f"--controller {args.controller!r}: {unknown} cannot be searched; "
-                         f"allowed: {', '.join(SPACES)}")
+    controllers = _names(args.controller, "--controller", tuple(SPACES),
+                         "cannot be searched; allowed:")
     given = {field: (option, getattr(args, option[2:])) for field, option in _TUNE_GRIDS.items()
              if getattr(args, option[2:]) is not None}
     for option, _ in given.values():
