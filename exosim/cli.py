@@ -20,6 +20,24 @@ def _add_subject_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the gait style")
 
 
+def _add_run_args(parser: argparse.ArgumentParser) -> None:
+    """The options that pick one closed-loop run (`exosim.sim.SimConfig`)."""
+    parser.add_argument("--speed", type=float, default=1.25,
+                        help=f"belt speed, m/s, in [{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] "
+                             f"(default 1.25); the held speed of start-stop; ignored by study")
+    parser.add_argument("--seconds", type=float, default=20.0,
+                        help="duration of the constant-speed run (and the hold of start-stop), "
+                             "s (default 20)")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="constant",
+                        help="speed protocol (default constant)")
+    parser.add_argument("--condition", choices=("no-exo", "assist-off", "assist-on"),
+                        default="assist-on",
+                        help="no-exo, assist-off (exo worn, no torque) or assist-on (default)")
+    parser.add_argument("--controller", default=None,
+                        help="assist-on controller: gmf (default, shipped weights), oracle, dof, "
+                             "phase, or any registered name")
+
+
 def _names(text: str, option: str, allowed: tuple[str, ...], refusal: str) -> tuple[str, ...]:
     """The comma-separated names of `text`; ValueError naming those not in `allowed`."""
     names = tuple(name.strip() for name in text.split(","))
@@ -290,7 +308,7 @@ def cmd_record(args: argparse.Namespace) -> None:
     check_path(args.out)
     config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
                        seconds=args.seconds, condition=args.condition,
-                       controller=args.controller)
+                       controller=args.controller or "gmf")
     print(f"simulating {config.protocol} {config.speed_m_s:g} m/s, {config.condition}"
           + (f" ({config.controller})" if config.condition == "assist-on" else "") + " ...",
           file=sys.stderr, flush=True)
@@ -591,19 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "encoder angles, estimated and true hip moments, assistance torque, hip "
                     "power, gait phase and belt speed on the sim_time timeline.")
     _add_subject_args(rec)
-    rec.add_argument("--speed", type=float, default=1.25,
-                     help=f"belt speed, m/s, in [{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] "
-                          f"(default 1.25); the held speed of start-stop; ignored by study")
-    rec.add_argument("--seconds", type=float, default=20.0,
-                     help="duration of the constant-speed run (and the hold of start-stop), s "
-                          "(default 20)")
-    rec.add_argument("--protocol", choices=PROTOCOLS, default="constant",
-                     help="speed protocol (default constant)")
-    rec.add_argument("--condition", default="assist-on",
-                     help="no-exo, assist-off (exo worn, no torque) or assist-on (default)")
-    rec.add_argument("--controller", default="gmf",
-                     help="registered controller for assist-on: gmf, oracle, dof, phase, zero "
-                          "(default gmf)")
+    _add_run_args(rec)
     rec.add_argument("--out", type=Path, required=True,
                      help="the .rrd file to write, in an existing folder")
     rec.set_defaults(func=cmd_record)
@@ -615,16 +621,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(config, status, metrics with units in the names) and optionally the time "
                     "series as CSV. --seed picks the gait style and seeds the run.")
     _add_subject_args(sim)
-    sim.add_argument("--condition", choices=("no-exo", "assist-off", "assist-on"),
-                     default="assist-on", help="default assist-on")
-    sim.add_argument("--controller", default=None,
-                     help="assist-on controller: gmf (default), oracle, dof, phase, or any "
-                          "registered name")
-    sim.add_argument("--speed", type=float, default=1.25,
-                     help="belt speed (held speed of start-stop), m/s (default 1.25)")
-    sim.add_argument("--seconds", type=float, default=20.0,
-                     help="duration at --speed, s (default 20)")
-    sim.add_argument("--protocol", choices=("constant", "start-stop"), default="constant")
+    _add_run_args(sim)
     sim.add_argument("--k", type=float, help="gmf/oracle assistance ratio (default 0.15)")
     sim.add_argument("--delta", type=float,
                      help="gmf/oracle/dof delay, s (default 0.3 for gmf/oracle, 0.25 for dof)")
