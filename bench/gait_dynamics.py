@@ -1,5 +1,6 @@
-"""Reference gait and inverse dynamics: real-time factor on one core (best of `_REPEATS` runs:
-the machine is shared), and the study protocol for 20 simulated people on all cores."""
+"""Reference gait and inverse dynamics: real-time factor on one core (a single-threaded worker;
+best of `_REPEATS` runs: the machine is shared), and the study protocol for 20 simulated people
+on all cores."""
 
 import os
 import time
@@ -16,7 +17,7 @@ from exosim.subject import DEFAULT_SUBJECT, Subject
 
 _STUDY_SUBJECTS = 20
 _QUICK_STUDY_SUBJECTS = 2
-_REPEATS = 3
+_REPEATS = 5
 
 
 def _study_subject(seed: int) -> float:
@@ -31,8 +32,9 @@ def _study_subject(seed: int) -> float:
     return time.perf_counter() - start
 
 
-def run(quick: bool) -> dict[str, float]:
-    seconds = 20.0 if quick else 120.0
+def _one_core(seconds: float) -> tuple[float, float]:
+    """Wall time of one cycle synthesis, and the fastest of `_REPEATS` runs of `seconds` of gait
+    + inverse dynamics at 1.25 m/s (the cycle synthesised once), s."""
     built = build(DEFAULT_SUBJECT, scene="none")
     start = time.perf_counter()
     family = gait_family(DEFAULT_SUBJECT, (1.25,))
@@ -44,7 +46,15 @@ def run(quick: bool) -> dict[str, float]:
                                     family=family)
         inverse_dynamics(built, trajectory)
         walls.append(time.perf_counter() - start)
-    realtime = seconds / min(walls)
+    return synthesis, min(walls)
+
+
+def run(quick: bool) -> dict[str, float]:
+    seconds = 20.0 if quick else 120.0
+    # One core: a worker process with one BLAS thread, apart from what the bench has imported.
+    with ProcessPoolExecutor(1, mp_context=single_threaded_workers()) as pool:
+        synthesis, fastest = pool.submit(_one_core, seconds).result()
+    realtime = seconds / fastest
 
     workers = os.cpu_count() or 1
     subjects = _QUICK_STUDY_SUBJECTS if quick else _STUDY_SUBJECTS

@@ -16,12 +16,32 @@ def evaluate(coefficients: np.ndarray, phase: np.ndarray, derivative: int = 0) -
     return np.einsum("tk,tk...->t...", weights, coefficients[index])
 
 
+def evaluate_with_derivatives(coefficients: np.ndarray, phase: np.ndarray,
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The curve and its first and second phase derivatives at `phase` (T,), each (T, ...)."""
+    index, t = _knots(np.atleast_1d(phase), len(coefficients))
+    near = coefficients[index]
+    return tuple(np.einsum("tk,tk...->t...", _weights(t, order) * float(len(coefficients))
+                           ** order, near) for order in range(3))
+
+
 def basis_weights(phase: np.ndarray, n: int, derivative: int = 0,
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The 4 non-zero basis functions at each `phase` (T,): knot indices (T, 4) and weights."""
+    index, t = _knots(phase, n)
+    return index, _weights(t, derivative) * float(n) ** derivative
+
+
+def _knots(phase: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (T, 4) of the knots whose basis functions are non-zero at `phase` (T,), and the
+    position (T,) in [0, 1) within the knot interval."""
     u = np.mod(np.asarray(phase, float), 1.0) * n
     i = np.floor(u).astype(int)
-    t = u - i
+    return (i[:, None] + np.arange(-1, 3)) % n, u - i
+
+
+def _weights(t: np.ndarray, derivative: int) -> np.ndarray:
+    """(T, 4) the uniform cubic B-spline's pieces (or their derivatives in t) at `t` (T,)."""
     if derivative == 0:
         w = [(1 - t) ** 3 / 6, (3 * t**3 - 6 * t**2 + 4) / 6,
              (-3 * t**3 + 3 * t**2 + 3 * t + 1) / 6, t**3 / 6]
@@ -31,5 +51,4 @@ def basis_weights(phase: np.ndarray, n: int, derivative: int = 0,
         w = [1 - t, 3 * t - 2, 1 - 3 * t, t]
     else:
         raise ValueError(f"derivative = {derivative!r}; allowed: 0, 1, 2")
-    index = (i[:, None] + np.arange(-1, 3)) % n
-    return index, np.stack(w, -1) * float(n) ** derivative
+    return np.stack(w, -1)

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 import scipy.linalg
 import scipy.sparse
+import scipy.spatial.transform
 
 from exosim import bspline
 from exosim.dynamics import G
@@ -84,38 +85,70 @@ class _Body:
         self.jacp, self.jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self.mass = float(m.body_subtreemass[self.pelvis])
 
-    def set(self, q: np.ndarray) -> None:
+    def set(self, q: np.ndarray, quaternion: np.ndarray | None = None) -> None:
+        """Poses the body at coordinates `q` (pelvis `quaternion` if already known)."""
         d = self.data
         d.qpos[:3] = q[:3]
-        d.qpos[3:7] = pelvis_quaternion(*q[3:6])
+        d.qpos[3:7] = pelvis_quaternion(*q[3:6]) if quaternion is None else quaternion
         d.qpos[7:] = q[6:]
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
 
-    def foot_jacobians(self, side: int) -> tuple[np.ndarray, np.ndarray]:
-        mujoco.mj_jacBody(self.model, self.data, self.jacp, self.jacr, self.foot[side])
-        return self.jacp[:, self.dofs].copy(), self.jacr[:, self.dofs].copy()
+    def poses(self, q: np.ndarray, qd: np.ndarray, omega: np.ndarray,
+              quaternions: np.ndarray) -> _Poses:
+        """What the cycle fit needs at every sample of coordinates `q` (N, len(COORDINATES)),
+        their rates `qd`, the pelvis body-frame angular velocity `omega` (N, 3) and the pelvis
+        `quaternions` (N, 4)."""
+        n, m, d = len(q), self.model, self.data
+        out = _Poses(com=np.empty((n, 3)), com_jac=np.empty((n, 3, len(self.dofs))),
+                     momentum=np.empty((n, 3)), foot_pos=np.empty((n, 2, 3)),
+                     foot_mat=np.empty((n, 2, 3, 3)),
+                     foot_jac=np.empty((n, 2, 6, len(self.dofs))),
+                     lowest=np.empty((n, 2)), lowest_jac=np.empty((n, 2, len(self.dofs))))
+        jacp, jacr = self.jacp, self.jacr
+        for i in range(n):
+            self.set(q[i], quaternions[i])
+            out.com[i] = d.subtree_com[self.pelvis]
+            mujoco.mj_jacSubtreeCom(m, d, jacp, self.pelvis)
+            out.com_jac[i] = jacp[:, self.dofs]
+            out.foot_pos[i] = d.xpos[self.foot]
+            out.foot_mat[i] = d.xmat[self.foot].reshape(2, 3, 3)
+            for k in range(2):
+                mujoco.mj_jacBody(m, d, jacp, jacr, self.foot[k])
+                out.foot_jac[i, k, :3] = jacp[:, self.dofs]
+                out.foot_jac[i, k, 3:] = jacr[:, self.dofs]
+                heights = d.geom_xpos[self.spheres[k], 2] - self.radii
+                low = int(np.argmin(heights))
+                mujoco.mj_jac(m, d, jacp, None, d.geom_xpos[self.spheres[k][low]], self.foot[k])
+                out.lowest[i, k], out.lowest_jac[i, k] = heights[low], jacp[2, self.dofs]
+            d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[i, :3], omega[i], qd[i, 6:]
+            mujoco.mj_comVel(m, d)
+            mujoco.mj_subtreeVel(m, d)
+            out.momentum[i] = d.subtree_angmom[self.pelvis]
+        return out
 
-    def angular_momentum(self, qd: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """Whole-body angular momentum about the CoM (world frame, kg·m²/s) in the current pose
-        for coordinate rates `qd` and pelvis body-frame angular velocity `omega`."""
-        d = self.data
-        d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[:3], omega, qd[6:]
-        mujoco.mj_comVel(self.model, d)
-        mujoco.mj_subtreeVel(self.model, d)
-        return d.subtree_angmom[self.pelvis].copy()
 
-    def com_jacobian(self) -> np.ndarray:
-        mujoco.mj_jacSubtreeCom(self.model, self.data, self.jacp, self.pelvis)
-        return self.jacp[:, self.dofs].copy()
+@dataclass(frozen=True, eq=False)
+class _Poses:
+    """The body along the cycle's samples (N), Jacobians over the fitted variables (V).
 
-    def lowest_sphere(self, side: int) -> tuple[float, np.ndarray]:
-        """Height of the lowest contact sphere's bottom above the belt, and d(height)/dq."""
-        heights = self.data.geom_xpos[self.spheres[side], 2] - self.radii
-        k = int(np.argmin(heights))
-        mujoco.mj_jac(self.model, self.data, self.jacp, None,
-                      self.data.geom_xpos[self.spheres[side][k]], self.foot[side])
-        return float(heights[k]), self.jacp[2, self.dofs].copy()
+    Attributes:
+        com: (N, 3) whole-body centre of mass, m; com_jac: (N, 3, V) its Jacobian.
+        momentum: (N, 3) angular momentum about the centre of mass, world frame, kg·m²/s.
+        foot_pos, foot_mat: (N, 2, 3) origins and (N, 2, 3, 3) orientations of the feet.
+        foot_jac: (N, 2, 6, V) the feet's translational and rotational Jacobians.
+        lowest: (N, 2) height of each foot's lowest contact sphere above the belt, m;
+            lowest_jac: (N, 2, V) its gradient.
+    """
+
+    com: np.ndarray
+    com_jac: np.ndarray
+    momentum: np.ndarray
+    foot_pos: np.ndarray
+    foot_mat: np.ndarray
+    foot_jac: np.ndarray
+    lowest: np.ndarray
+    lowest_jac: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -233,14 +266,6 @@ def _reference_feet(body: _Body, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return pos, mat
 
 
-def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """World rotation vector taking `current` to `target` (3,)."""
-    quat, error = np.zeros(4), np.zeros(3)
-    mujoco.mju_mat2Quat(quat, (target @ current.T).ravel())
-    mujoco.mju_quat2Vel(error, quat, 1.0)
-    return error
-
-
 @dataclass(frozen=True, eq=False)
 class CycleFit:
     """Result of `fit_cycle`.
@@ -282,9 +307,11 @@ class _Residuals:
         self.groups.append(len(residuals))
 
     def system(self) -> tuple[scipy.sparse.csr_matrix, np.ndarray]:
+        vals = np.concatenate(self.vals)
+        nonzero = vals != 0  # most rows move one variable: the others' entries are 0
         jac = scipy.sparse.csr_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(self.count, self.n))
+            (vals[nonzero], (np.concatenate(self.rows)[nonzero],
+                             np.concatenate(self.cols)[nonzero])), shape=(self.count, self.n))
         return jac, np.concatenate(self.r)
 
 
@@ -301,6 +328,68 @@ def _transfer(side_phase: np.ndarray, stance: np.ndarray) -> np.ndarray:
         smooth = u**3 * (10 - 15 * u + 6 * u**2)
         share[rows] = smooth if rising else 1 - smooth
     return share
+
+
+class _NormalEquations:
+    """The damped Gauss-Newton step of `fit_cycle`, solved in O(n · bandwidth²).
+
+    Every residual row moves the spline coefficients of a few neighbouring knots only (and the
+    touchdowns), so with the unknowns ordered knot by knot the normal matrix is banded; the
+    periodic wrap-around is folded into the band by interleaving the knots from both ends
+    (0, N-1, 1, N-2, ...). Two couplings are left outside the band: the four touchdown unknowns
+    (a border, solved by their Schur complement) and the gauge pins (`pins`), which couple every
+    knot of pelvis x and y (rank 2, by the Woodbury identity).
+    """
+
+    def __init__(self, n_var: int):
+        knot = np.arange(N_KNOTS)
+        folded = np.where(knot < N_KNOTS / 2, 2 * knot, 2 * (N_KNOTS - 1 - knot) + 1)
+        self.n = n_var * N_KNOTS
+        self.order = np.argsort((folded[None, :] * n_var + np.arange(n_var)[:, None]).ravel())
+        # The cycle's mean horizontal position is otherwise free (with the touchdown points):
+        # soft pins hold the mean pelvis x and y coefficients at 0.
+        self.pins = np.zeros((self.n, 2))
+        for v in (0, 1):
+            self.pins[v * N_KNOTS:(v + 1) * N_KNOTS, v] = 1 / (N_KNOTS * CONTACT_SD_M)
+
+    def cost(self, x: np.ndarray, r: np.ndarray) -> float:
+        """The weighted sum of squares: residuals `r` and the pins at `x`."""
+        pinned = self.pins.T @ x[:self.n]
+        return float(r @ r + pinned @ pinned)
+
+    def step(self, x: np.ndarray, jac: scipy.sparse.csr_matrix, r: np.ndarray,
+             damping: float) -> np.ndarray:
+        """The Levenberg-Marquardt step from `x`: (H + damping diag H + 1e-9) dx = -g, with H
+        and g the Gauss-Newton Hessian and gradient of `cost`."""
+        n, order, pins = self.n, self.order, self.pins[self.order]
+        jtj = (jac.T @ jac).tocsr()
+        gradient = jac.T @ r
+        gradient[:n] += self.pins @ (self.pins.T @ x[:n])
+        band = scipy.sparse.triu(jtj[:n, :n][order][:, order]).tocoo()
+        width = int((band.col - band.row).max())
+        packed = np.zeros((width + 1, n))
+        packed[width + band.row - band.col, band.col] = band.data
+        packed[width] += damping * (packed[width] + np.sum(pins**2, 1)) + 1e-9
+        factor = scipy.linalg.cholesky_banded(packed, check_finite=False)
+        border = jtj[:n, n:].toarray()[order]
+        corner = jtj[n:, n:].toarray()
+        corner[np.diag_indices_from(corner)] *= 1 + damping
+        corner[np.diag_indices_from(corner)] += 1e-9
+        solved = scipy.linalg.cho_solve_banded(
+            (factor, False), np.hstack([-gradient[:n][order, None], pins, border]),
+            check_finite=False)
+        # Woodbury: (B + P P^T)^-1 y = B^-1 y - B^-1 P (I + P^T B^-1 P)^-1 P^T B^-1 y.
+        b_pins = solved[:, 1:3]
+        capacitance = np.eye(2) + pins.T @ b_pins
+        with_pins = solved[:, [0, *range(3, solved.shape[1])]]
+        with_pins -= b_pins @ np.linalg.solve(capacitance, pins.T @ with_pins)
+        a_g, a_border = with_pins[:, 0], with_pins[:, 1:]
+        touchdown = np.linalg.solve(corner - border.T @ a_border,
+                                    -gradient[n:] - border.T @ a_g)
+        out = np.empty(len(x))
+        out[order] = a_g - a_border @ touchdown
+        out[n:] = touchdown
+        return out
 
 
 def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.ndarray,
@@ -347,6 +436,8 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     else:
         spline += start_from.correction
         touchdown[:] = start_from.touchdown
+    # The pelvis rotations are not fitted: their quaternions are fixed.
+    quaternions = pelvis_quaternion(*bspline.evaluate(spline, phase)[:, 3:6].T)
     n_unknowns = N_KNOTS * n_var + 4
     var_of = {name: i for i, name in enumerate(_VARIABLES)}
     knee = [var_of[f"knee_flexion_{s}"] for s in SIDES]
@@ -386,50 +477,42 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
         grad[np.arange(len(grad)), np.tile(leg_vars, N_SAMPLES)] = 1.0 / JOINT_SD_RAD
         rows = np.repeat(samples, len(leg_vars))
         res.add(dev.ravel(), sample_cols(rows), sample_vals(rows, grad))
-        # Kinematics at each sample.
-        com, com_jac = np.empty((N_SAMPLES, 3)), np.empty((N_SAMPLES, 3, n_var))
-        contact_error = 0.0
-        momentum = np.empty((N_SAMPLES, 3))
         qd = bspline.evaluate(s, phase, 1) * stride_frequency_hz
         omega, _ = pelvis_angular_motion(q[:, 3:6], qd[:, 3:6], np.zeros((N_SAMPLES, 3)))
-        for i in range(N_SAMPLES):
-            body.set(q[i])
-            com[i] = body.data.subtree_com[body.pelvis]
-            com_jac[i] = body.com_jacobian()
-            momentum[i] = body.angular_momentum(qd[i], omega[i])
+        poses = body.poses(q, qd, omega, quaternions)
+        com, com_jac, momentum = poses.com, poses.com_jac, poses.momentum
+        contact_error = 0.0
         for k, target in enumerate(targets):
-            for j, i in enumerate(target.idx):
-                body.set(q[i])
-                jp, jr = body.foot_jacobians(k)
-                # The less load a stance foot carries, the less friction holds it: contact is
-                # tightest in single support and loosens as the load passes to the other foot.
-                load = transfer[i] if k == 1 else 1 - transfer[i]
-                sd = (1 / np.sqrt(max(load, MIN_CONTACT_LOAD)) if target.in_stance[j]
-                      else EDGE_SD_FACTOR)
-                goal = target.origin[j].copy()
-                goal[:2] += td[k]
-                error_p = body.data.xpos[body.foot[k]] - goal
-                if target.in_stance[j]:
-                    contact_error = max(contact_error, float(np.linalg.norm(error_p)))
-                error_r = -_rotation_error(target.rot[j],
-                                           body.data.xmat[body.foot[k]].reshape(3, 3))
-                r = np.concatenate([error_p / (CONTACT_SD_M * sd), error_r / (CONTACT_SD_RAD * sd)])
-                gradient = np.vstack([jp / (CONTACT_SD_M * sd), jr / (CONTACT_SD_RAD * sd)])
-                cols = sample_cols(np.full(6, i))
-                vals = sample_vals(np.full(6, i), gradient)
-                td_cols = np.full((6, 1), N_KNOTS * n_var + 2 * k)
-                td_cols[1] += 1
-                td_vals = np.zeros((6, 1))
-                td_vals[:2, 0] = -1.0 / (CONTACT_SD_M * sd)
-                res.add(r, np.hstack([cols, td_cols]), np.hstack([vals, td_vals]))
+            # The less load a stance foot carries, the less friction holds it: contact is
+            # tightest in single support and loosens as the load passes to the other foot.
+            i = target.idx
+            load = transfer[i] if k == 1 else 1 - transfer[i]
+            sd = np.where(target.in_stance, 1 / np.sqrt(np.maximum(load, MIN_CONTACT_LOAD)),
+                          EDGE_SD_FACTOR)
+            goal = target.origin.copy()
+            goal[:, :2] += td[k]
+            error_p = poses.foot_pos[i, k] - goal
+            contact_error = max(contact_error, float(np.linalg.norm(
+                error_p[target.in_stance], axis=1).max()))
+            error_r = scipy.spatial.transform.Rotation.from_matrix(
+                poses.foot_mat[i, k] @ np.swapaxes(target.rot, 1, 2)).as_rotvec()
+            spread = np.concatenate([np.outer(sd, np.full(3, CONTACT_SD_M)),
+                                     np.outer(sd, np.full(3, CONTACT_SD_RAD))], 1)  # (n, 6)
+            rows = np.repeat(i, 6)
+            gradient = (poses.foot_jac[i, k] / spread[..., None]).reshape(-1, n_var)
+            td_cols = np.tile(N_KNOTS * n_var + 2 * k + np.array([0, 1, 0, 0, 0, 0]), len(i))
+            td_vals = np.zeros((len(i), 6))
+            td_vals[:, :2] = -1 / spread[:, :2]
+            res.add((np.concatenate([error_p, error_r], 1) / spread).ravel(),
+                    np.hstack([sample_cols(rows), td_cols[:, None]]),
+                    np.hstack([sample_vals(rows, gradient), td_vals.reshape(-1, 1)]))
             swing = np.setdiff1d(np.arange(N_SAMPLES), target.idx)
             swing = swing[np.argsort((side_phase[k][swing] - stance_fraction) % 1.0)]
             # Required clearance: 0 over the outer quarters of the swing, a smooth bump between.
             u = np.clip((np.arange(1, len(swing) + 1) / (len(swing) + 1) - 0.25) / 0.5, 0, 1)
             clearance = SWING_CLEARANCE_M * np.sin(np.pi * u) ** 2
             for i, wanted in zip(swing, clearance, strict=True):
-                body.set(q[i])
-                height, dz = body.lowest_sphere(k)
+                height, dz = poses.lowest[i, k], poses.lowest_jac[i, k]
                 if height < wanted:
                     res.add(np.array([(height - wanted) / CLEARANCE_SD_M]),
                             sample_cols(np.array([i])),
@@ -497,28 +580,18 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             grad = np.zeros((N_SAMPLES, n_var))
             grad[:, v] = stride_frequency_hz**2 / sd
             res.add(excess[:, v] / sd, sample_cols_dd(samples), sample_vals_dd(samples, grad))
-        coefficients = x[:N_KNOTS * n_var].reshape(n_var, N_KNOTS)
-        knots = np.arange(N_KNOTS)
-        for v in (0, 1):
-            pin = 1 / (N_KNOTS * CONTACT_SD_M)
-            res.add(np.array([coefficients[v].mean() / CONTACT_SD_M]),
-                    (v * N_KNOTS + knots)[None], np.full((1, N_KNOTS), pin))
         jac, r = res.system()
         return jac, r, contact_error
 
+    normal = _NormalEquations(n_var)
     x = np.concatenate([spline[:, var_cols].T.ravel(), touchdown.ravel()])
     jac, r, contact_error = assemble(x)
-    cost = float(r @ r)
+    cost = normal.cost(x, r)
     damping = 1e-3
     for _ in range(ITERATIONS):
-        jtj = (jac.T @ jac).toarray()  # dense: the couplings fill the factor anyway
-        grad = jac.T @ r
-        jtj[np.diag_indices_from(jtj)] *= 1 + damping
-        jtj[np.diag_indices_from(jtj)] += 1e-9
-        step = scipy.linalg.cho_solve(scipy.linalg.cho_factor(jtj), -grad)
-        trial = x + step
+        trial = x + normal.step(x, jac, r, damping)
         jac_t, r_t, error_t = assemble(trial)
-        cost_t = float(r_t @ r_t)
+        cost_t = normal.cost(trial, r_t)
         if cost_t < cost:
             converged = cost - cost_t < CONVERGED_RELATIVE * cost
             x, jac, r, cost, contact_error = trial, jac_t, r_t, cost_t, error_t

@@ -144,16 +144,33 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
     passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
     rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.site_pos, out.cdof, out.com,
                strict=True)
-    for q, v, a, qfrc, pas, site, cdof, com in rows:
-        d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
-        kinematics(model, data)
-        com_pos(model, data)
-        com_vel(model, data)
-        passive_forces(model, data)
-        rne(model, data, 1, qfrc)
-        pas[:], site[:], cdof[:], com[:] = d_passive, d_site, d_cdof, d_com
+    if _has_passive_forces(model):
+        for q, v, a, qfrc, pas, site, cdof, com in rows:
+            d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
+            kinematics(model, data)
+            com_pos(model, data)
+            com_vel(model, data)
+            passive_forces(model, data)
+            rne(model, data, 1, qfrc)
+            pas[:], site[:], cdof[:], com[:] = d_passive, d_site, d_cdof, d_com
+    else:  # the person alone: no damping, springs, gravity compensation or fluid
+        passive[:] = 0.0
+        for q, v, a, qfrc, _, site, cdof, com in rows:
+            d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
+            kinematics(model, data)
+            com_pos(model, data)
+            com_vel(model, data)
+            rne(model, data, 1, qfrc)
+            site[:], cdof[:], com[:] = d_site, d_cdof, d_com
     out.qfrc[:] += model.dof_armature * qacc - passive
     return out
+
+
+def _has_passive_forces(model: mujoco.MjModel) -> bool:
+    """Whether `mj_passive` can give anything but 0 on `model` (tendons and flexes excluded)."""
+    return bool(np.any(model.dof_damping) or np.any(model.dof_dampingpoly)
+                or np.any(model.jnt_stiffness) or np.any(model.jnt_stiffnesspoly)
+                or np.any(model.body_gravcomp) or model.opt.density or model.opt.viscosity)
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

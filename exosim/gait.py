@@ -346,7 +346,7 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
     n = len(COORDINATES)
     walk, dwalk, ddwalk = (np.zeros((len(time), n)) for _ in range(3))
     for k, cycle in enumerate(family.cycles):
-        value, d1, d2 = (cycle.evaluate(phase, order) for order in range(3))
+        value, d1, d2 = bspline.evaluate_with_derivatives(cycle.spline, phase)
         walk += w[:, k, None] * value
         dwalk += dw[:, k, None] * value + w[:, k, None] * d1 * frequency[:, None]
         ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]

@@ -143,9 +143,10 @@ class Trajectory:
                                              self.qdd[:, rotation])
         qvel[:, v:v + 3], qvel[:, v + 3:v + 6] = self.qd[:, translation], omega
         qacc[:, v:v + 3], qacc[:, v + 3:v + 6] = self.qdd[:, translation], alpha
-        for name in HINGE_JOINTS:
-            joint = model.joint(name)
-            qpos[:, joint.qposadr[0]] = self.q[:, INDEX[name]]
-            qvel[:, joint.dofadr[0]] = self.qd[:, INDEX[name]]
-            qacc[:, joint.dofadr[0]] = self.qdd[:, INDEX[name]]
+        hinges = [model.joint(name) for name in HINGE_JOINTS]
+        columns = [INDEX[name] for name in HINGE_JOINTS]
+        addresses = [joint.qposadr[0] for joint in hinges]
+        dofs = [joint.dofadr[0] for joint in hinges]
+        qpos[:, addresses] = self.q[:, columns]
+        qvel[:, dofs], qacc[:, dofs] = self.qd[:, columns], self.qdd[:, columns]
         return qpos, qvel, qacc

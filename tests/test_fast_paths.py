@@ -28,11 +28,13 @@ SUBJECT = Subject(1.70, 67.0, "male")
 
 # ---- inverse dynamics -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("scene", ["none", "treadmill"])
-def test_inverse_pass_equals_mj_inverse(scene: str) -> None:
-    """With the exo (rotor armature, joint damping) and the belt, at random states."""
-    model = _id_model(build(SUBJECT, exo=ExoSpec(), scene=scene).model)
-    assert model.dof_armature.any() and model.dof_damping.any()
+@pytest.mark.parametrize(("scene", "exo"), [("none", ExoSpec()), ("treadmill", ExoSpec()),
+                                           ("none", None)])
+def test_inverse_pass_equals_mj_inverse(scene: str, exo: ExoSpec | None) -> None:
+    """With the exo (rotor armature, joint damping) and the belt, and for the person alone (no
+    passive forces: the pass skips `mj_passive`), at random states."""
+    model = _id_model(build(SUBJECT, exo=exo, scene=scene).model)
+    assert bool(model.dof_armature.any() and model.dof_damping.any()) == (exo is not None)
     rng = np.random.default_rng(0)
     n = 20
     qpos = np.tile(model.qpos0, (n, 1)) + 0.3 * rng.standard_normal((n, model.nq))
