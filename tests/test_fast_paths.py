@@ -1,8 +1,8 @@
-"""The fast paths equal their references: inverse dynamics' MuJoCo pass and `mj_inverse`, the
-control loop's float filters and `exosim.sensors`, the fused GRU step and torch.nn.GRU's
-equations, the decoders' linear pieces and the networks, the walking detector's queues and its
-window, the safety layer's clip and min/max; the vectorised stance bookkeeping against cases
-counted by hand."""
+"""The fast paths equal their references: the cycle fit's banded step and a dense solve,
+inverse dynamics' MuJoCo pass and `mj_inverse`, the control loop's float filters and
+`exosim.sensors`, the fused GRU step and torch.nn.GRU's equations, the decoders' linear pieces
+and the networks, the walking detector's queues and its window, the safety layer's clip and
+min/max; the vectorised stance bookkeeping against cases counted by hand."""
 
 from __future__ import annotations
 
@@ -11,11 +11,13 @@ import math
 import mujoco
 import numpy as np
 import pytest
+import scipy.sparse
 from scipy.signal import lfilter
 
 from controllers.gru_numpy import Decoder, GRUEstimator, piecewise_linear
 from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, clip
 from controllers.weights import MIRROR, BodyRange, expected_shapes, load_weights, save_weights
+from exosim.cycle_fit import N_KNOTS, _NormalEquations
 from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
 from exosim.exo import ExoSpec
 from exosim.model import build
@@ -24,6 +26,38 @@ from exosim.subject import Subject
 from training.models import architecture
 
 SUBJECT = Subject(1.70, 67.0, "male")
+
+
+# ---- cycle fit ---------------------------------------------------------------------------------
+
+def test_banded_normal_equations_step_equals_the_dense_solve() -> None:
+    """The banded + border + Woodbury step of the cycle fit equals a dense solve of the same
+    damped normal equations, for residual rows that each touch 4 neighbouring knots (wrapping
+    around the cycle) and some of the touchdowns."""
+    rng = np.random.default_rng(0)
+    n_var = 5
+    n = n_var * N_KNOTS
+    rows, cols, vals = [], [], []
+    for row in range(6 * N_KNOTS):
+        knots = (rng.integers(N_KNOTS) + np.arange(4)) % N_KNOTS
+        columns = (np.arange(n_var)[:, None] * N_KNOTS + knots).ravel()
+        columns = np.concatenate([columns, n + rng.choice(4, 2, replace=False)])
+        rows.append(np.full(len(columns), row))
+        cols.append(columns)
+        vals.append(rng.standard_normal(len(columns)))
+    jac = scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                          np.concatenate(cols))),
+                                  shape=(6 * N_KNOTS, n + 4))
+    r, x, damping = rng.standard_normal(jac.shape[0]), rng.standard_normal(n + 4), 1e-2
+    normal = _NormalEquations(n_var)
+    pins = np.vstack([normal.pins, np.zeros((4, 2))])
+    hessian = (jac.T @ jac).toarray() + pins @ pins.T
+    gradient = jac.T @ r + pins @ (pins.T @ x)
+    hessian[np.diag_indices_from(hessian)] *= 1 + damping
+    hessian[np.diag_indices_from(hessian)] += 1e-9
+    expected = np.linalg.solve(hessian, -gradient)
+    np.testing.assert_allclose(normal.step(x, jac, r, damping), expected, rtol=0,
+                               atol=1e-9 * np.abs(expected).max())
 
 
 # ---- inverse dynamics -------------------------------------------------------------------------
