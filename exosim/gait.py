@@ -331,14 +331,13 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
     frequency = family.property_at("stride_frequency_hz", v)
     dfrequency = family.property_at("stride_frequency_hz", v, 1) * dv
     stance_fraction = family.property_at("stance_fraction", v)
-    # Phase: the integral of the stride frequency (trapezoid on a 10x finer grid).
-    fine = np.linspace(0.0, time[-1], 10 * (len(time) - 1) + 1) if len(time) > 1 else time
-    fine_v = _family_speed(protocol.speed(fine), np.zeros(len(fine)), np.zeros(len(fine)),
-                           slowest)[0]
-    fine_f = family.property_at("stride_frequency_hz", fine_v)
-    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (fine_f[1:] + fine_f[:-1])
-                                                  * np.diff(fine))])
-    phase = np.interp(time, fine, cumulative)
+    # Phase: the integral of the stride frequency (Simpson's rule over each sample interval).
+    middle = time[:-1] + 0.5 / rate_hz
+    unused = np.zeros(len(middle))  # _family_speed's derivatives, not needed here
+    middle_f = family.property_at("stride_frequency_hz", _family_speed(
+        protocol.speed(middle), unused, unused, slowest)[0])
+    phase = np.concatenate([[0.0], np.cumsum((frequency[:-1] + 4 * middle_f + frequency[1:])
+                                             / (6 * rate_hz))])
 
     w = family.speed_weights(v)
     dw = family.speed_weights(v, 1) * dv[:, None]
