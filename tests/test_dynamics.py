@@ -143,7 +143,7 @@ def test_standing_still_puts_half_the_weight_on_each_foot():
 
 
 @pytest.mark.parametrize("speed", [0.5, 1.25, pytest.param(1.85, marks=pytest.mark.xfail(
-    strict=True, reason="issue 3 open: residual moment about 0.08-0.12 Nm/kg RMS at 1.85 m/s"))])
+    strict=True, reason="issue 3 open: residual moment 0.21-0.24 Nm/kg RMS at 1.85 m/s"))])
 def test_pelvis_residuals_are_small(walks, speed):
     _, result = walks[speed]
     force_rms = np.sqrt(np.mean(np.sum(result.residual_force_bw**2, 1)))
