@@ -69,8 +69,10 @@ def run(quick: bool) -> dict[str, float]:
         "study_protocol_cycles_per_subject": float(len(SPEED_GRID_M_S)),
         "cpu_cores": float(workers),
     }
-    if quick:
-        results["study_protocol_20_subjects_estimated_wall_s"] = wall * _STUDY_SUBJECTS / subjects
+    if quick:  # the pool's start-up once, and the people shared out over the workers
+        start_up = wall - max(per_subject)
+        results["study_protocol_20_subjects_estimated_wall_s"] = (
+            start_up + float(np.mean(per_subject)) * _STUDY_SUBJECTS / min(workers, subjects))
     else:
         results["study_protocol_20_subjects_wall_s"] = wall
     return results
