@@ -6,16 +6,15 @@ One gait cycle per (subject, speed) is synthesised by `synthesize_cycle`:
    subject's seeded `GaitStyle`. The right leg is the left half a cycle later.
 2. The hip flexion excursion is scaled (a few per cent) so that the stance foot's backward sweep
    under the pelvis, from its heel strike to the other foot's, matches the belt's travel.
-3. Each stance foot gets a target motion that satisfies contact: it rolls heel -> forefoot on its
-   contact spheres without slipping on the belt (moving backward at the belt speed), its lowest
-   sphere touching the belt, its yaw fixed and its pitch that of the reference curves (with the
-   foot-flat part flattened).
-4. The pelvis translation (x, y, z) is the smooth periodic curve that best puts the reference
-   feet on their targets (least squares over both stance feet).
-5. Leg joints (hip 3-D, knee, ankle) are corrected by inverse kinematics so that each stance foot
-   meets its target exactly; the corrections are blended smoothly through swing.
-Every coordinate of the cycle is then a Fourier series in the gait phase: C-infinity, periodic,
-with analytic derivatives. `reference_gait` evaluates cycles along a speed protocol.
+3. `exosim.cycle_fit.fit_cycle` fits the pelvis translation and the leg joints (periodic cubic
+   B-splines over the phase) by least squares: close to the normative curves, each stance foot
+   rolling heel -> forefoot on the belt without slipping (moving backward at the belt speed, its
+   lowest sphere touching the belt, its yaw fixed, its pitch the reference's with the foot-flat
+   part flattened), the whole body's zero-moment point over the loaded feet, smooth corrections
+   and swing clearance (see that module). Pelvis rotations and lumbar angles stay the normative
+   curves.
+Every coordinate of the cycle is then a periodic cubic B-spline in the gait phase: C2, with
+analytic derivatives. `reference_gait` evaluates cycles along a speed protocol.
 """
 
 from __future__ import annotations
@@ -98,7 +97,7 @@ class GaitCycle:
         speed_m_s: belt speed, m/s.
         stride_frequency_hz: strides per second, Hz.
         stance_fraction: fraction of the cycle each foot is on the belt.
-        spline: (N_SAMPLES, len(COORDINATES)) coefficients of the periodic cubic B-spline of
+        spline: (N_KNOTS, len(COORDINATES)) coefficients of the periodic cubic B-spline of
             the coordinates (m, rad) over the left leg's phase (0 = left heel strike), with
             `exosim.cycle_fit.N_KNOTS` knots.
         hip_gain: the scale applied to the hip flexion excursion (step 2 above).
