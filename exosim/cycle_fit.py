@@ -25,7 +25,6 @@ Pelvis rotations and lumbar angles stay the normative curves.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import mujoco
@@ -294,7 +293,6 @@ class _Residuals:
         self.n = n_unknowns
         self.rows, self.cols, self.vals, self.r = [], [], [], []
         self.count = 0
-        self.groups = []
 
     def add(self, residuals: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:
         """`residuals` (R,), and for each row its non-zero Jacobian entries cols/vals (R, E)."""
@@ -304,7 +302,6 @@ class _Residuals:
         self.vals.append(vals.ravel())
         self.r.append(residuals)
         self.count += len(residuals)
-        self.groups.append(len(residuals))
 
     def system(self) -> tuple[scipy.sparse.csr_matrix, np.ndarray]:
         vals = np.concatenate(self.vals)
@@ -511,12 +508,12 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             # Required clearance: 0 over the outer quarters of the swing, a smooth bump between.
             u = np.clip((np.arange(1, len(swing) + 1) / (len(swing) + 1) - 0.25) / 0.5, 0, 1)
             clearance = SWING_CLEARANCE_M * np.sin(np.pi * u) ** 2
-            for i, wanted in zip(swing, clearance, strict=True):
-                height, dz = poses.lowest[i, k], poses.lowest_jac[i, k]
-                if height < wanted:
-                    res.add(np.array([(height - wanted) / CLEARANCE_SD_M]),
-                            sample_cols(np.array([i])),
-                            sample_vals(np.array([i]), dz[None] / CLEARANCE_SD_M))
+            low = poses.lowest[swing, k] < clearance
+            rows = swing[low]
+            if len(rows):
+                res.add((poses.lowest[rows, k] - clearance[low]) / CLEARANCE_SD_M,
+                        sample_cols(rows),
+                        sample_vals(rows, poses.lowest_jac[rows, k] / CLEARANCE_SD_M))
         # Knee limit.
         for v in knee:
             low = q[:, var_cols[v]] < MIN_KNEE_FLEXION_RAD
@@ -540,37 +537,35 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
         along = cops[1] - cops[0]
         prior = cops[0] + transfer[:, None] * along
         dprior = np.stack([1 - transfer, transfer], 1)  # d(prior)/d(touchdown of each foot)
-        for axis, (goal, dgoal, sd, rows) in itertools.product(range(2), (
-                (prior, dprior, ZMP_SD_M, samples),)):
-            r = ((com[rows, axis] - goal[rows, axis]) * support[rows]
-                 - com[rows, 2] * acc[rows, axis] + spin_term[rows, axis]) / (G * sd)
+        scale = G * ZMP_SD_M
+        for axis in range(2):
+            offset = com[:, axis] - prior[:, axis]
+            r = (offset * support - com[:, 2] * acc[:, axis] + spin_term[:, axis]) / scale
             # d r / d com at samples i-1, i, i+1 (axis and vertical components).
-            offset = com[rows, axis] - goal[rows, axis]
-            d_self = np.zeros((len(rows), 3))
-            d_self[:, axis] = support[rows] + 2 * com[rows, 2] / h**2
-            d_self[:, 2] = -2 * offset / h**2 - acc[rows, axis]
-            d_near = np.zeros((len(rows), 3))
-            d_near[:, axis] = -com[rows, 2] / h**2
+            d_self = np.zeros((N_SAMPLES, 3))
+            d_self[:, axis] = support + 2 * com[:, 2] / h**2
+            d_self[:, 2] = -2 * offset / h**2 - acc[:, axis]
+            d_near = np.zeros((N_SAMPLES, 3))
+            d_near[:, axis] = -com[:, 2] / h**2
             d_near[:, 2] = offset / h**2
             cols, vals = [], []
             for shift, d in ((0, d_self), (1, d_near), (-1, d_near)):
-                neighbour = (rows + shift) % N_SAMPLES
-                grad = np.einsum("ti,tiv->tv", d, com_jac[neighbour]) / (G * sd)
+                neighbour = (samples + shift) % N_SAMPLES
+                grad = np.einsum("ti,tiv->tv", d, com_jac[neighbour]) / scale
                 cols.append(sample_cols(neighbour))
                 vals.append(sample_vals(neighbour, grad))
-            td_cols = np.tile(N_KNOTS * n_var + 2 * np.arange(2) + axis, (len(rows), 1))
-            td_vals = -dgoal[rows] * support[rows, None] / (G * sd)
+            td_cols = np.tile(N_KNOTS * n_var + 2 * np.arange(2) + axis, (N_SAMPLES, 1))
+            td_vals = -dprior * support[:, None] / scale
             res.add(r, np.hstack([*cols, td_cols]), np.hstack([*vals, td_vals]))
         # Vertical ground force near body weight: the whole-body CoM's vertical acceleration
         # (the horizontal one is the braking and propulsion that the ZMP term shapes).
-        for axis in (2,):
-            cols, vals = [], []
-            for shift, w in ((-1, 1.0), (0, -2.0), (1, 1.0)):
-                neighbour = (samples + shift) % N_SAMPLES
-                grad = w * com_jac[neighbour, axis] / (h**2 * com_accel_sd)
-                cols.append(sample_cols(neighbour))
-                vals.append(sample_vals(neighbour, grad))
-            res.add(acc[:, axis] / com_accel_sd, np.hstack(cols), np.hstack(vals))
+        cols, vals = [], []
+        for shift, w in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+            neighbour = (samples + shift) % N_SAMPLES
+            grad = w * com_jac[neighbour, 2] / (h**2 * com_accel_sd)
+            cols.append(sample_cols(neighbour))
+            vals.append(sample_vals(neighbour, grad))
+        res.add(acc[:, 2] / com_accel_sd, np.hstack(cols), np.hstack(vals))
         # Smoothness: the correction (fit - reference) of each joint and the pelvis translation
         # must not accelerate fast; the reference's own accelerations are kept.
         accel = bspline.evaluate(s, phase, 2)[:, var_cols] * stride_frequency_hz**2

@@ -135,7 +135,7 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
     n = len(qpos)
     out = _InversePass(qfrc=np.empty((n, model.nv)), site_pos=np.empty((n, model.nsite, 3)),
                        cdof=np.empty((n, model.nv, 6)), com=np.empty((n, 3)))
-    passive = np.empty((n, model.nv))
+    passive = np.zeros((n, model.nv))
     data = mujoco.MjData(model)
     # Views into MjData, fetched once (each attribute access builds a new array object).
     d_qpos, d_qvel, d_qacc, d_passive = data.qpos, data.qvel, data.qacc, data.qfrc_passive
@@ -144,24 +144,17 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
     passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
     rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.site_pos, out.cdof, out.com,
                strict=True)
-    if _has_passive_forces(model):
-        for q, v, a, qfrc, pas, site, cdof, com in rows:
-            d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
-            kinematics(model, data)
-            com_pos(model, data)
-            com_vel(model, data)
+    with_passive = _has_passive_forces(model)  # the person alone has none: skip mj_passive
+    for q, v, a, qfrc, pas, site, cdof, com in rows:
+        d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
+        kinematics(model, data)
+        com_pos(model, data)
+        com_vel(model, data)
+        if with_passive:
             passive_forces(model, data)
-            rne(model, data, 1, qfrc)
-            pas[:], site[:], cdof[:], com[:] = d_passive, d_site, d_cdof, d_com
-    else:  # the person alone: no damping, springs, gravity compensation or fluid
-        passive[:] = 0.0
-        for q, v, a, qfrc, _, site, cdof, com in rows:
-            d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
-            kinematics(model, data)
-            com_pos(model, data)
-            com_vel(model, data)
-            rne(model, data, 1, qfrc)
-            site[:], cdof[:], com[:] = d_site, d_cdof, d_com
+            pas[:] = d_passive
+        rne(model, data, 1, qfrc)
+        site[:], cdof[:], com[:] = d_site, d_cdof, d_com
     out.qfrc[:] += model.dof_armature * qacc - passive
     return out
 
