@@ -35,7 +35,6 @@ import hashlib
 import json
 import math
 import time
-import traceback
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -50,9 +49,9 @@ from exosim.gait import GaitFamily, gait_family
 from exosim.grids import DECIMALS
 from exosim.io import write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
-from exosim.sim import METRIC_KEYS, SimConfig, simulate
+from exosim.sim import SimConfig, simulate
 from exosim.subject import DEFAULT_SUBJECT, Subject
-from exosim.sweep import CYCLE_BINS, NO_CONTROLLER, CellResult, gait_cycle_mean
+from exosim.sweep import NO_CONTROLLER, CellResult, cell_result, error_result
 
 FORMAT = "exosim-assistance"
 FORMAT_VERSION = 1
@@ -312,14 +311,8 @@ def run_cell(item: tuple[SimConfig, GaitFamily]) -> CellResult:
     try:
         result = simulate(run, family=family)
     except Exception as error:  # recorded with the cell; the search goes on
-        where = traceback.extract_tb(error.__traceback__)[-1]
-        return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}"
-                                   f":{where.lineno})", time.perf_counter() - start,
-                          dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
-    keep = result.time_s >= run.settle_s
-    return CellResult(result.status, result.error, time.perf_counter() - start,
-                      dict(result.metrics),
-                      gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]))
+        return error_result(error, time.perf_counter() - start)
+    return cell_result(result, time.perf_counter() - start, record=False)
 
 
 def _load(folder: Path, run: SimConfig) -> CellResult | None:

@@ -327,15 +327,16 @@ def cmd_record(args: argparse.Namespace) -> None:
 _SIMULATE_OPTIONS = {"gain_k": "--k", "delay_s": "--delta", "kappa_nm": "--kappa"}
 """Controller parameter -> `exosim simulate` option (`controllers.midlevel.AssistanceParams` for
 gmf and oracle, `controllers.dof.DelayedOutputFeedback` for dof)."""
-_SIMULATE_TAKES = {"gmf": ("gain_k", "delay_s"), "oracle": ("gain_k", "delay_s"),
-                   "dof": ("kappa_nm", "delay_s")}
 
 
 def _simulate_params(args: argparse.Namespace, controller: str) -> tuple[tuple[str, float], ...]:
     """Controller parameters from --k, --delta and --kappa, checked against the controller."""
+    from exosim.assistance import SPACES  # the parameters each controller's search takes
+
+    takes = (SPACES[controller].gain_param, "delay_s") if controller in SPACES else ()
     given = {name: getattr(args, option[2:]) for name, option in _SIMULATE_OPTIONS.items()}
     for name, value in given.items():
-        if value is not None and name not in _SIMULATE_TAKES.get(controller, ()):
+        if value is not None and name not in takes:
             raise ValueError(f"{_SIMULATE_OPTIONS[name]} does not apply to --controller "
                              f"{controller}")
     return tuple((name, value) for name, value in given.items() if value is not None)

@@ -320,7 +320,7 @@ def read_kinematics(path: str | os.PathLike[str],
         raise ValueError(f"{where}: unsupported suffix {suffix!r}; allowed: "
                          f"{', '.join(KINEMATICS_SUFFIXES)}")
     # Coordinates must be finite; other columns may miss values. Checked under the file's names.
-    time_name = "time" if "time" in table.columns else "time_s"
+    time_name = table._time_name
     _check_series(where, time_name, {name: values for name, values in table.columns.items()
                                      if name == time_name or name in mapped})
     missing = [column for name, column in expected.items() if name not in coordinates]

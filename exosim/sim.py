@@ -87,6 +87,7 @@ from exosim.metabolics import metabolic_proxies
 from exosim.model import HINGE_JOINTS, SIDES, build
 from exosim.strides import stride_windows
 from exosim.subject import DEFAULT_SUBJECT, Subject
+from exosim.tables import PROXY_JOINTS
 from exosim.trajectory import INDEX, PELVIS_ROTATION, Trajectory, pelvis_matrix
 
 CONDITIONS = ("no-exo", "assist-off", "assist-on")
@@ -118,8 +119,6 @@ _WARNINGS = tuple(name.removeprefix("mjWARN_") for name in sorted(
 _SUPPORT_SITE = "pelvis_origin"
 _SUPPORT_FRAME = "support_origin"
 _SUPPORT_AXES = ("x", "y", "z", "rx", "ry", "rz")
-_PROXY_JOINTS = tuple(f"{joint}_{side}" for side in SIDES
-                      for joint in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion"))
 _PROXY_GROUPS = ("hip", "knee", "ankle", "total")
 _PROXY_FIELDS = ("positive_work_j_per_kg_per_stride", "negative_work_j_per_kg_per_stride",
                  "margaria_j_per_kg_per_stride", "positive_power_w_per_kg",
@@ -476,7 +475,7 @@ class Simulation:
         hips = [HINGE_JOINTS.index(f"hip_flexion_{s}") for s in SIDES]
         self._hip_qpos = _pair_slice(self._hinge_qpos[hips])
         self._hip_columns = np.array(hips)
-        self._proxy_columns = np.array([HINGE_JOINTS.index(j) for j in _PROXY_JOINTS])
+        self._proxy_columns = np.array([HINGE_JOINTS.index(j) for j in PROXY_JOINTS])
         assert self.moments.joint_names == HINGE_JOINTS
         self._true_hip = self.moments.moment_nm[:, hips] / mass  # (T, 2) Nm/kg
         self._true_hip.setflags(write=False)  # its rows go to the controllers uncopied
@@ -725,13 +724,13 @@ def _metrics(result: SimResult, trajectory: Trajectory) -> dict[str, float]:
     time_s = result.time_s[keep]
     heel_strikes = trajectory.heel_strikes()[:len(result.time_s)][keep]
     strikes_s = time_s[heel_strikes[:, 0]]
-    columns = [result.joint_names.index(j) for j in _PROXY_JOINTS]
+    columns = [result.joint_names.index(j) for j in PROXY_JOINTS]
     velocity = result.joint_velocity_rad_s[keep]
     proxies = metabolic_proxies(time_s, result.person_torque_nm[keep][:, columns],
-                                velocity[:, columns], mass, strikes_s, _PROXY_JOINTS)
+                                velocity[:, columns], mass, strikes_s, PROXY_JOINTS)
     out: dict[str, float] = {"metabolic_proxy_w_per_kg": proxies.metabolic_proxy_w_per_kg}
     for group in _PROXY_GROUPS:
-        members = np.array([group == "total" or j.startswith(group) for j in _PROXY_JOINTS])
+        members = np.array([group == "total" or j.startswith(group) for j in PROXY_JOINTS])
         for name in _PROXY_FIELDS:
             out[f"{group}_{name}"] = float(getattr(proxies, name)[members].sum())
     out["n_strides"] = float(proxies.n_strides)

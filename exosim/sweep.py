@@ -32,6 +32,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
+from functools import cached_property
 from io import BytesIO
 from pathlib import Path
 from typing import Any
@@ -146,9 +147,10 @@ class Cell:
         return SimConfig(subject=self.subject, speed_m_s=self.speed_m_s, seconds=self.seconds,
                          condition=self.condition, controller=self.controller)
 
-    @property
+    @cached_property
     def key(self) -> str:
-        """16 hex digits of the SHA-256 of the run's config: the cell's file name."""
+        """16 hex digits of the SHA-256 of the run's config: the cell's file name (computed once:
+        building the config looks up the controller registry)."""
         text = json.dumps({"format_version": FORMAT_VERSION, "run": self.sim_config().to_dict()},
                           sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -271,7 +273,7 @@ def gait_cycle_mean(values: np.ndarray, phase: np.ndarray, bins: int = CYCLE_BIN
         return np.where(counts > 0, sums / counts, np.nan)
 
 
-def _cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
+def cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
     keep = result.time_s >= result.config.settle_s
     recording = None
     if record and len(result.time_s) >= 2:
@@ -283,7 +285,7 @@ def _cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
                       gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]), recording)
 
 
-def _error_result(error: Exception, wall_s: float) -> CellResult:
+def error_result(error: Exception, wall_s: float) -> CellResult:
     where = traceback.extract_tb(error.__traceback__)[-1]
     return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}:"
                                f"{where.lineno})", wall_s,
@@ -307,7 +309,7 @@ def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult
         protocol = make_protocol("constant", speed_m_s=first.speed_m_s, duration_s=first.seconds)
         family = gait_family(first.subject, family_speeds(protocol))
     except Exception as error:  # recorded with the cells; the sweep goes on
-        return tuple(_error_result(error, (time.perf_counter() - start) / len(cells))
+        return tuple(error_result(error, (time.perf_counter() - start) / len(cells))
                      for _ in cells)
     share = (time.perf_counter() - start) / len(cells)
     results = []
@@ -315,9 +317,9 @@ def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult
         begin = time.perf_counter()
         try:
             result = simulate(cell.sim_config(), family=family)
-            results.append(_cell_result(result, share + time.perf_counter() - begin, record))
+            results.append(cell_result(result, share + time.perf_counter() - begin, record))
         except Exception as error:
-            results.append(_error_result(error, share + time.perf_counter() - begin))
+            results.append(error_result(error, share + time.perf_counter() - begin))
     return tuple(results)
 
 

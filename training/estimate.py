@@ -28,7 +28,7 @@ from exosim.io import Kinematics, resample_and_filter, write_csv_atomic, write_j
 from exosim.sensors import differentiate
 from training.export import load_model
 from training.train import predict, rmse
-from training.windows import LEFT, RIGHT, Recording, build_windows
+from training.windows import LEFT, Recording, build_windows
 
 SIDES = ("l", "r")
 TRUE_COLUMNS = tuple(f"hip_flexion_moment_{side}_nm_per_kg" for side in SIDES)
@@ -84,8 +84,7 @@ def estimate(kinematics: Kinematics, mass_kg: float, height_m: float,
     windows = build_windows([recording], header.window)
     prediction = predict(load_model(weights), windows)
     moment = np.full((n, 2), np.nan)
-    for leg in (LEFT, RIGHT):
-        moment[windows.end[windows.leg == leg], leg] = prediction[windows.leg == leg]
+    moment[windows.end, windows.leg] = prediction
     metrics: dict[str, float] = {}
     if true is not None:
         done = np.isfinite(moment[:, LEFT])

@@ -514,13 +514,11 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
             record = _finished_record(runs, spec, keys[spec.name])
             records[spec.name] = record or _run(spec, config, splits, keys[spec.name], runs)
     all_records = list(records.values())
-    models: dict[str, dict[str, Any]] = {}
+    grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in all_records:
-        models.setdefault(r["estimator"], {}).setdefault(r["method"], [])
-    for estimator, methods in models.items():
-        for method in list(methods):
-            methods[method] = summarise([r for r in all_records if r["estimator"] == estimator
-                                         and r["method"] == method])
+        grouped.setdefault(r["estimator"], {}).setdefault(r["method"], []).append(r)
+    models = {estimator: {method: summarise(runs_of) for method, runs_of in methods.items()}
+              for estimator, methods in grouped.items()}
     results = {
         "format_version": RESULTS_VERSION,
         "experiment": config.experiment,

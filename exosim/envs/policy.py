@@ -11,30 +11,31 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from exosim.control import Controller, make_controller
+from exosim.control import Controller
 from exosim.envs.hip_exo import HipExoEnv
-from exosim.sim import MomentEstimator, SimConfig, SimResult
+from exosim.sim import MomentEstimator, SimConfig, SimResult, build_controller
 
 
 def run_controller(config: SimConfig, controller: Controller | None = None,
                    progress: bool = False) -> SimResult:
     """Runs `config` through `HipExoEnv` with `controller` as the policy (default: the config's,
-    `make_controller(config.controller, **config.params)`) in assist-on; in assist-off and no-exo
+    as `simulate` builds it: `exosim.sim.build_controller`) in assist-on; in assist-off and no-exo
     the env commands zero and no controller runs. The finished run's `SimResult`."""
     env = HipExoEnv(config)
     env.reset()
     assisting = config.condition == "assist-on"
     if assisting and controller is None:
-        controller = make_controller(config.controller, **config.params)
+        controller = build_controller(config)
     if assisting:
         controller.reset(config.subject, 1.0 / config.control_rate_hz)
     peak_nm = config.exo.peak_torque_nm
     zero = np.zeros(2)
+    estimates = isinstance(controller, MomentEstimator)
     with tqdm(total=len(env.simulation.trajectory) - 1, disable=not progress, unit="tick",
               desc=f"policy {config.controller if assisting else config.condition}") as bar:
         while True:
             action = controller.step(env.sample) / peak_nm if assisting else zero
-            if isinstance(controller, MomentEstimator):
+            if estimates:
                 env.log_estimate(controller.last_estimate_nm_per_kg)
             _, _, terminated, truncated, _ = env.step(action)
             bar.update()

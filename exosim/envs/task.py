@@ -31,12 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from exosim.control import EncoderSample
+from exosim.model import SIDES
 from exosim.protocols import SPEED_RANGE_M_S
 from exosim.sensors import Differentiator
 from exosim.sim import SimConfig, Simulation, Tick
 from exosim.subject import HEIGHT_RANGE_M, MASS_RANGE_KG, SEXES, Subject
 
-SIDES = ("l", "r")
 ACTION_NAMES = ("hip_flexion_l_torque_command", "hip_flexion_r_torque_command")
 """Action entries: exo torque command / peak torque (dimensionless) on each hip's joint."""
 ANGLE_BOUND_RAD = math.pi
@@ -237,11 +237,9 @@ class HipExoTask:
         encoder has not given a reading yet (NaN)."""
         left, right, velocity_l, velocity_r, _, _ = self._differentiator.step(
             *sample.hip_angle_rad.tolist())
-        angle, velocity = np.array([left, right]), np.array([velocity_l, velocity_r])
-        return (np.clip(np.where(np.isfinite(angle), angle, 0.0), -ANGLE_BOUND_RAD,
-                        ANGLE_BOUND_RAD),
-                np.clip(np.where(np.isfinite(velocity), velocity, 0.0), -VELOCITY_BOUND_RAD_S,
-                        VELOCITY_BOUND_RAD_S))
+        return (np.array([_bounded(left, ANGLE_BOUND_RAD), _bounded(right, ANGLE_BOUND_RAD)]),
+                np.array([_bounded(velocity_l, VELOCITY_BOUND_RAD_S),
+                          _bounded(velocity_r, VELOCITY_BOUND_RAD_S)]))
 
     def command_nm(self, action: np.ndarray) -> np.ndarray:
         """Exo torque command (left, right), Nm, of a normalised action (2,), clipped to [-1, 1];
@@ -262,22 +260,25 @@ class HipExoTask:
         self._torque_nm = tick.exo_torque_nm
         self.sample = tick.sample
         angle, velocity = self._reading(tick.sample)
-        self._angles = np.vstack([angle, self._angles[:-1]])
-        self._velocities = np.vstack([velocity, self._velocities[:-1]])
+        self._angles[1:], self._angles[0] = self._angles[:-1], angle  # newest first
+        self._velocities[1:], self._velocities[0] = self._velocities[:-1], velocity
         return terms
+
+    def _parts(self) -> dict[str, np.ndarray]:
+        """The observation parts, as held (not copies)."""
+        parts = {"hip_angle_rad": self._angles, "hip_velocity_rad_s": self._velocities,
+                 "exo_torque_of_peak": self._torque_nm / self.sim_config.exo.peak_torque_nm}
+        if self.config.observe_body:
+            parts["body"] = self._body
+        return parts
 
     def observe(self) -> dict[str, np.ndarray]:
         """The observation parts (fresh arrays), within `bounds`."""
-        parts = {"hip_angle_rad": self._angles.copy(),
-                 "hip_velocity_rad_s": self._velocities.copy(),
-                 "exo_torque_of_peak": self._torque_nm / self.sim_config.exo.peak_torque_nm}
-        if self.config.observe_body:
-            parts["body"] = self._body.copy()
-        return parts
+        return {name: part.copy() for name, part in self._parts().items()}
 
     def flat_observation(self) -> np.ndarray:
         """`observe()` concatenated in `observation_names` order."""
-        return np.concatenate([part.ravel() for part in self.observe().values()])
+        return np.concatenate([part.ravel() for part in self._parts().values()])
 
     def info(self, tick: Tick, terms: RewardTerms) -> dict[str, float | np.ndarray | str]:
         """Per-step metrics of `tick`, keys with units, and its reward terms."""
@@ -297,3 +298,8 @@ class HipExoTask:
     def terminated(tick: Tick) -> bool:
         """The episode failed: the physics went unstable."""
         return tick.unstable
+
+
+def _bounded(value: float, bound: float) -> float:
+    """`value` clipped to ±`bound`; 0 when it is not finite (no reading yet)."""
+    return min(max(value, -bound), bound) if math.isfinite(value) else 0.0
