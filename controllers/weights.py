@@ -35,7 +35,9 @@ from typing import Any
 
 import numpy as np
 from safetensors import SafetensorError, safe_open
-from safetensors.numpy import save_file
+from safetensors.numpy import save
+
+from exosim.io import write_bytes_atomic
 
 FORMAT_VERSION = 1
 HEADER_KEY = "exosim"
@@ -190,7 +192,8 @@ def save_weights(path: str | Path, tensors: dict[str, np.ndarray], architecture:
                  rate_hz: float, window: int, x_mean: np.ndarray, x_sd: np.ndarray,
                  q_mean: np.ndarray, q_sd: np.ndarray, body_range: BodyRange,
                  train_config: dict[str, Any], code_version: str) -> None:
-    """Writes a weights file (tensors cast to float32); `load_weights` reads it back."""
+    """Writes a weights file (tensors cast to float32) atomically; `load_weights` reads it
+    back."""
     tensors = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
     header = {
         "format_version": FORMAT_VERSION,
@@ -209,7 +212,7 @@ def save_weights(path: str | Path, tensors: dict[str, np.ndarray], architecture:
         "tensors_sha256": tensors_sha256(tensors),
     }
     header["header_sha256"] = _header_sha256(header)
-    save_file(tensors, str(path), metadata={HEADER_KEY: json.dumps(header)})
+    write_bytes_atomic(path, save(tensors, metadata={HEADER_KEY: json.dumps(header)}))
 
 
 def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

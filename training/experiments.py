@@ -67,7 +67,6 @@ import hashlib
 import itertools
 import json
 import os
-import shutil
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -80,7 +79,7 @@ from scipy import stats
 from tqdm import tqdm
 
 from controllers.weights import load_weights
-from exosim.io import write_json_atomic
+from exosim.io import write_bytes_atomic, write_json_atomic
 from training.data import Dataset, DatasetConfig, config_hash, generate, load
 from training.export import export, load_model
 from training.models import METHODS, GMFModel
@@ -385,13 +384,6 @@ def _finished_record(folder: Path, spec: RunSpec, key: str) -> dict | None:
     return record if done else None
 
 
-def _export_atomic(result: TrainResult, path: Path) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    export(result, temporary)
-    os.chmod(temporary, 0o644)  # as exosim.io's atomic writers
-    os.replace(temporary, path)
-
-
 def _run(spec: RunSpec, config: ExperimentConfig, splits: Splits, key: str,
          folder: Path) -> dict:
     """Trains, exports and evaluates one run; its record."""
@@ -403,7 +395,7 @@ def _run(spec: RunSpec, config: ExperimentConfig, splits: Splits, key: str,
         else:
             base = _load_result(folder / f"{spec.frozen_from}.safetensors")
             result = train_estimator_on_frozen_gmf(train_config, base, splits.train, splits.val)
-    _export_atomic(result, folder / f"{spec.name}.safetensors")
+    export(result, folder / f"{spec.name}.safetensors")  # written atomically
     record = {"format_version": RESULTS_VERSION, "name": spec.name, "key": key,
               "estimator": spec.estimator, "method": spec.method, "repeat": spec.repeat,
               "frozen_from": spec.frozen_from, "train_config": asdict(result.config),
@@ -537,8 +529,8 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
     gmf_gru = [r for r in all_records if (r["estimator"], r["method"]) == ("gru", "gmf")]
     if gmf_gru:
         best = min(gmf_gru, key=lambda r: r["val_rmse"])
-        shutil.copyfile(runs / f"{best['name']}.safetensors", out / f".{SHIPPED_WEIGHTS}.tmp")
-        os.replace(out / f".{SHIPPED_WEIGHTS}.tmp", out / SHIPPED_WEIGHTS)
+        write_bytes_atomic(out / SHIPPED_WEIGHTS,
+                           (runs / f"{best['name']}.safetensors").read_bytes())
         results["shipped_weights"] = {"file": SHIPPED_WEIGHTS, "run": best["name"]}
     write_json_atomic(out / "results.json", results)
     write_report(results, all_records, out)
