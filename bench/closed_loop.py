@@ -47,7 +47,7 @@ def _recorded_ctrl(simulation: Simulation) -> np.ndarray:
 def _replay_s(simulation: Simulation, ctrl: np.ndarray, final_qpos: np.ndarray) -> float:
     """Wall time of raw `mj_step` through the recorded `ctrl`, s."""
     config = simulation.config
-    substeps = round(config.physics_rate_hz / config.control_rate_hz)
+    substeps = config.physics_steps_per_tick
     simulation.reset()
     model, data = simulation.model, simulation.data
     start = time.perf_counter()
@@ -70,7 +70,7 @@ def _rates(config: SimConfig, family, simulation: Simulation) -> tuple[float, fl
             raise RuntimeError(f"the benchmark run failed: {result.error}")
         closed_s = min(closed_s, result.wall_s)
         raw_s = min(raw_s, _replay_s(simulation, ctrl, final_qpos))
-    steps = len(ctrl) * round(config.physics_rate_hz / config.control_rate_hz)
+    steps = len(ctrl) * config.physics_steps_per_tick
     return closed_s, raw_s, steps
 
 

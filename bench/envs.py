@@ -14,16 +14,14 @@
 import copy
 import time
 
-import mujoco
 import numpy as np
 
+from bench.mujoco_step import steps_per_second
 from exosim.envs.hip_exo import HipExoEnv
 from exosim.sim import SimConfig, Simulation
 
 _ROUNDS = 3
 """Each rate is the best of this many interleaved measurements."""
-_RESTART_EVERY = 500
-"""Raw steps between restarts from the first state, so that the held pose stays a walking one."""
 
 
 def _rate(step, ticks: int) -> float:
@@ -38,14 +36,9 @@ def _raw_steps_per_s(simulation: Simulation, steps: int) -> float:
     """`mj_step` per wall second on the simulation's model from its state after one tick."""
     simulation.reset()
     simulation.step(np.zeros(2))
-    model, first = simulation.model, copy.copy(simulation.data)
-    first.ctrl[model.actuator_actadr >= 0] = 0.0  # integrator actuators: hold their state
-    data = copy.copy(first)
-    start = time.perf_counter()
-    for _ in range(steps // _RESTART_EVERY):
-        mujoco.mj_copyData(data, model, first)
-        mujoco.mj_step(model, data, nstep=_RESTART_EVERY)
-    return steps // _RESTART_EVERY * _RESTART_EVERY / (time.perf_counter() - start)
+    first = copy.copy(simulation.data)
+    first.ctrl[simulation.model.actuator_actadr >= 0] = 0.0  # integrator actuators: hold
+    return steps_per_second(simulation.model, steps, first)
 
 
 def run(quick: bool) -> dict[str, float]:
@@ -60,8 +53,7 @@ def run(quick: bool) -> dict[str, float]:
         env_rates.append(_rate(lambda: env.step(action), ticks))
         simulation.reset()
         sim_rates.append(_rate(lambda: simulation.step(command), ticks))
-    config = simulation.config
-    physics_steps_per_s = max(env_rates) * config.physics_rate_hz / config.control_rate_hz
+    physics_steps_per_s = max(env_rates) * simulation.config.physics_steps_per_tick
     raw = max(_raw_steps_per_s(simulation, 10 * ticks) for _ in range(_ROUNDS))
     return {"env_steps_per_s": max(env_rates), "env_physics_steps_per_s": physics_steps_per_s,
             "env_over_raw": physics_steps_per_s / raw,

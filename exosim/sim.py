@@ -203,6 +203,11 @@ class SimConfig:
         return dict(self.controller_params)
 
     @property
+    def physics_steps_per_tick(self) -> int:
+        """Physics steps in one control tick."""
+        return round(self.physics_rate_hz / self.control_rate_hz)
+
+    @property
     def wears_exo(self) -> bool:
         """True in assist-off and assist-on."""
         return self.condition != "no-exo"
@@ -453,7 +458,7 @@ class Simulation:
                                         self.trajectory)
         self.model, kp, kv = _simulation_model(config)
         self.data = mujoco.MjData(self.model)
-        self._substeps = round(config.physics_rate_hz / config.control_rate_hz)
+        self._substeps = config.physics_steps_per_tick
         self._dt = 1.0 / config.control_rate_hz
         self._ticks = len(self.trajectory) - 1
         self._wears_exo = config.wears_exo

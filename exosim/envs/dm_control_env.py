@@ -61,8 +61,7 @@ class HipExoPhysics(dm_mujoco.Physics):
     @property
     def steps_per_tick(self) -> int:
         """Physics steps in one control tick."""
-        config = self.simulation.config
-        return round(config.physics_rate_hz / config.control_rate_hz)
+        return self.simulation.config.physics_steps_per_tick
 
     def start(self, config: SimConfig) -> EncoderSample:
         """Starts an episode running `config`; its first encoder sample."""
