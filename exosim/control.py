@@ -8,6 +8,7 @@ way and a worker process can rebuild any controller from `(name, params)`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
@@ -52,10 +53,15 @@ def available_controllers() -> tuple[str, ...]:
     return tuple(sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)))
 
 
-def make_controller(name: str, **params: Any) -> Controller:
-    """Builds the controller registered as `name` with keyword `params`."""
+def controller_factory(name: str) -> Callable[..., Controller]:
+    """The factory (class or function) registered as controller `name`."""
     found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
     if not found:
         raise ValueError(f"controller {name!r} is not registered; available: "
                          f"{', '.join(available_controllers()) or 'none'}")
-    return found[0].load()(**params)
+    return found[0].load()
+
+
+def make_controller(name: str, **params: Any) -> Controller:
+    """Builds the controller registered as `name` with keyword `params`."""
+    return controller_factory(name)(**params)

@@ -68,17 +68,16 @@ import inspect
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
 
 from exosim.control import (
-    ENTRY_POINT_GROUP,
     Controller,
     EncoderSample,
     available_controllers,
+    controller_factory,
     make_controller,
 )
 from exosim.exo import ExoSpec
@@ -784,12 +783,11 @@ def build_controller(config: SimConfig) -> Controller | None:
     if config.condition == "assist-off":
         return make_controller("zero")
     params = config.params
-    factory = next(ep for ep in entry_points(group=ENTRY_POINT_GROUP)
-                   if ep.name == config.controller).load()
+    factory = controller_factory(config.controller)
     if "exo" in inspect.signature(factory).parameters:
         params.setdefault("exo", config.exo)
     try:
-        return make_controller(config.controller, **params)
+        return factory(**params)
     except TypeError as error:
         raise ValueError(f"controller {config.controller!r} does not take the parameters "
                          f"{sorted(config.params)}: {error}") from error

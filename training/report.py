@@ -20,9 +20,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from exosim.io import write_figure_atomic, write_text_atomic
-from exosim.strides import normalise, stride_windows
 from training.data import Dataset
 from training.models import ESTIMATORS, METHODS
+from training.splits import mean_hold_cycles
 from training.windows import LEFT
 
 STUDY: dict[str, Any] = {
@@ -41,17 +41,6 @@ PLOTS = ("rmse_vs_speed.png", "rmse_per_subject.png", "curves.png", "moment_trac
 _COLOURS = {"b1": "tab:blue", "b2": "tab:orange", "gmf": "tab:green", "gmf_invertible": "tab:red"}
 
 
-def _mean_cycles(dataset: Dataset, points: int = PHASE_POINTS) -> np.ndarray:
-    """(subjects, segments, points) mean left-stride hip moment cycle of each hold, Nm/kg."""
-    cycles = []
-    for s in dataset.subjects:
-        per_hold = []
-        for a, b in s.segments:
-            strides = stride_windows(s.heel_strike[a:b, LEFT])
-            moment = s.moment_nm_per_kg[a:b, LEFT].astype(float)
-            per_hold.append(normalise(moment, strides, points).mean(0))
-        cycles.append(per_hold)
-    return np.array(cycles)
 
 
 def _explained(y: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -74,7 +63,8 @@ def body_parameter_share(dataset: Dataset) -> dict[str, float | int]:
         q_r2_leave_one_out: the same, each subject predicted from a fit on the others.
         n_subjects.
     """
-    cycles = _mean_cycles(dataset)
+    # (subjects, segments, points) mean left-stride hip moment cycle of each hold, Nm/kg
+    cycles = mean_hold_cycles(dataset, lambda s: s.moment_nm_per_kg[:, LEFT], PHASE_POINTS)
     n = len(cycles)
     y = cycles.reshape(n, -1)  # (subjects, holds × points)
     q = np.array([[s.subject.mass_kg, s.subject.height_m] for s in dataset.subjects])

@@ -18,6 +18,7 @@ Train + validation = the group holding the first subject id in sorted order, tes
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from io import BytesIO
 
@@ -28,11 +29,12 @@ from sklearn.manifold import TSNE
 
 from exosim.io import write_bytes_atomic
 from exosim.strides import normalise, stride_windows
-from training.data import Dataset
+from training.data import Dataset, SubjectData
 from training.windows import LEFT, leave_subjects_out_folds
 
 __all__ = ["DEFAULT_PERPLEXITY", "N_PHASE_POINTS", "SubjectSplit", "embedding_figure",
-           "hip_angle_features", "leave_subjects_out_folds", "study_split", "tsne_split"]
+           "hip_angle_features", "leave_subjects_out_folds", "mean_hold_cycles", "study_split",
+           "tsne_split"]
 
 N_PHASE_POINTS = 51
 """Points per mean stride cycle, 0-100 % in 2 % steps."""
@@ -60,23 +62,35 @@ class SubjectSplit:
     seed: int
 
 
+def mean_hold_cycles(dataset: Dataset, values: Callable[[SubjectData], np.ndarray],
+                     points: int) -> np.ndarray:
+    """(n_subjects, n_holds, points, ...) the mean left-stride cycle of `values(subject)`
+    (T, ...) over each hold (segment) of each subject.
+
+    Raises:
+        ValueError: a segment with no complete left stride.
+    """
+    cycles = []
+    for s in dataset.subjects:
+        series = values(s)
+        per_hold = []
+        for a, b in s.segments:
+            strides = stride_windows(s.heel_strike[a:b, LEFT])
+            if not strides:
+                raise ValueError(f"subject {s.subject.name}: rows {a}-{b} hold no complete stride")
+            per_hold.append(normalise(series[a:b], strides, points).mean(axis=0))
+        cycles.append(per_hold)
+    return np.array(cycles)
+
+
 def hip_angle_features(dataset: Dataset, points: int = N_PHASE_POINTS) -> np.ndarray:
     """(n_subjects, n_holds × points × 2) mean hip-angle cycles, rad (see the module docstring).
 
     Raises:
         ValueError: a segment with no complete left stride.
     """
-    features = []
-    for s in dataset.subjects:
-        cycles = []
-        for a, b in s.segments:
-            strides = stride_windows(s.heel_strike[a:b, LEFT])
-            if not strides:
-                raise ValueError(f"subject {s.subject.name}: rows {a}-{b} hold no complete stride")
-            angles = s.kinematics[a:b, :2]  # (T, 2) encoder hip angles, rad
-            cycles.append(normalise(angles, strides, points).mean(axis=0))  # (points, 2)
-        features.append(np.concatenate(cycles).ravel())
-    return np.stack(features)
+    cycles = mean_hold_cycles(dataset, lambda s: s.kinematics[:, :2], points)  # encoder angles
+    return cycles.reshape(len(cycles), -1)
 
 
 def _balanced_two_means(points: np.ndarray, seed: int) -> np.ndarray:
