@@ -35,8 +35,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, replace
-from functools import lru_cache
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -293,15 +292,11 @@ def _step(values: tuple[float, ...]) -> float:
     return float(np.diff(values).min()) if len(values) > 1 else 0.0
 
 
-@lru_cache(maxsize=16)
-def _cached_family(subject: Subject, speed_m_s: float) -> GaitFamily:
-    return gait_family(subject, (speed_m_s,))
-
-
 def make_family(item: tuple[Subject, float]) -> GaitFamily:
-    """The gait family of (person, speed), synthesised once per process (a few s); a plain
-    function, as executors (Ray) need."""
-    return _cached_family(*item)
+    """The gait family of (person, speed) (about 1 s); a plain function, as executors (Ray)
+    need."""
+    subject, speed_m_s = item
+    return gait_family(subject, (speed_m_s,))
 
 
 def run_cell(item: tuple[SimConfig, GaitFamily]) -> CellResult:
@@ -414,6 +409,7 @@ class _Cells:
     results: dict[str, CellResult]
     ran: int = 0
     skipped: int = 0
+    families: dict[float, GaitFamily] = field(default_factory=dict)  # kept across the stages
 
     def run(self, runs: list[SimConfig], stage: str) -> None:
         """Loads or simulates every run of `runs` not yet in `results`."""
@@ -432,10 +428,11 @@ class _Cells:
                 self.skipped += 1
         if not todo:
             return
-        wanted = sorted({run.speed_m_s for run in todo.values()})
-        families = {speed: family for (_, speed), family in self.executor.map_unordered(
-            make_family, [(self.subject, speed) for speed in wanted])}
-        items = [(run, families[run.speed_m_s]) for run in todo.values()]
+        wanted = sorted({run.speed_m_s for run in todo.values()} - set(self.families))
+        self.families.update((speed, family) for (_, speed), family in
+                             self.executor.map_unordered(make_family,
+                                                         [(self.subject, v) for v in wanted]))
+        items = [(run, self.families[run.speed_m_s]) for run in todo.values()]
         with tqdm(total=len(items), unit="cell", desc=f"search ({stage})",
                   disable=not self.progress) as bar:
             for (run, _), result in self.executor.map_unordered(run_cell, items):
