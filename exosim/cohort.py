@@ -11,6 +11,11 @@ import numpy as np
 
 from exosim.subject import BMI_RANGE_KG_PER_M2, HEIGHT_RANGE_M, MASS_RANGE_KG, Subject
 
+STUDY_N_SUBJECTS, STUDY_N_MALE = 20, 12
+STUDY_HEIGHT_M = (1.70, 0.07)
+"""The study cohort's height, mean and sample SD, m."""
+STUDY_MASS_KG = (67.8, 11.6)
+"""The study cohort's mass, mean and sample SD, kg."""
 SEX_HEIGHT_DIFFERENCE_M = 0.10
 """Men's mean height minus women's within the cohort, m. Assumed: the population difference
 (~0.13 m) would leave too little within-sex spread in a cohort whose overall SD is 0.07 m."""
@@ -23,9 +28,10 @@ def _standardise(values: np.ndarray, mean: float, sd: float) -> np.ndarray:
     return mean + sd * (values - values.mean()) / values.std(ddof=1)
 
 
-def sample_cohort(n_subjects: int = 20, n_male: int = 12, height_mean_m: float = 1.70,
-                  height_sd_m: float = 0.07, mass_mean_kg: float = 67.8,
-                  mass_sd_kg: float = 11.6, seed: int = 0) -> list[Subject]:
+def sample_cohort(n_subjects: int = STUDY_N_SUBJECTS, n_male: int = STUDY_N_MALE,
+                  height_mean_m: float = STUDY_HEIGHT_M[0],
+                  height_sd_m: float = STUDY_HEIGHT_M[1], mass_mean_kg: float = STUDY_MASS_KG[0],
+                  mass_sd_kg: float = STUDY_MASS_KG[1], seed: int = 0) -> list[Subject]:
     """The seeded cohort (defaults: the study's): ids `S01`, `S02`, ...; sexes shuffled;
     gait-style seeds distinct.
 

@@ -56,7 +56,14 @@ from scipy.signal import butter, filtfilt
 from tqdm import tqdm
 
 from controllers.weights import CHANNELS
-from exosim.cohort import SEX_HEIGHT_DIFFERENCE_M, sample_cohort
+from exosim.cohort import (
+    SEX_HEIGHT_DIFFERENCE_M,
+    STUDY_HEIGHT_M,
+    STUDY_MASS_KG,
+    STUDY_N_MALE,
+    STUDY_N_SUBJECTS,
+    sample_cohort,
+)
 from exosim.dynamics import inverse_dynamics
 from exosim.exo import ExoSpec
 from exosim.gait import reference_gait
@@ -105,12 +112,12 @@ class DatasetConfig:
         hold_only: keep only the steady holds (see the module docstring), else the whole walk.
     """
 
-    n_subjects: int = 20
-    n_male: int = 12
-    height_mean_m: float = 1.70
-    height_sd_m: float = 0.07
-    mass_mean_kg: float = 67.8
-    mass_sd_kg: float = 11.6
+    n_subjects: int = STUDY_N_SUBJECTS
+    n_male: int = STUDY_N_MALE
+    height_mean_m: float = STUDY_HEIGHT_M[0]
+    height_sd_m: float = STUDY_HEIGHT_M[1]
+    mass_mean_kg: float = STUDY_MASS_KG[0]
+    mass_sd_kg: float = STUDY_MASS_KG[1]
     seed: int = 0
     rate_hz: float = 100.0
     encoder_bits: int = _DEFAULT_EXO.encoder_bits

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exosim.cohort import STUDY_HEIGHT_M, STUDY_MASS_KG, STUDY_N_MALE, STUDY_N_SUBJECTS
 from exosim.control import EncoderSample
 from exosim.model import SIDES
 from exosim.protocols import SPEED_RANGE_M_S
@@ -48,9 +49,7 @@ TORQUE_RATE_WEIGHT_W_PER_KG = 0.1
 
 # Domain randomisation: the study's cohort (12 men / 8 women, 1.70 ± 0.07 m, 67.8 ± 11.6 kg),
 # each draw clipped to ±2 SD and the mass to a BMI of 18.5-30 kg/m² at the drawn height.
-_MALE_SHARE = 0.6
-_HEIGHT_MEAN_SD_M = (1.70, 0.07)
-_MASS_MEAN_SD_KG = (67.8, 11.6)
+_MALE_SHARE = STUDY_N_MALE / STUDY_N_SUBJECTS
 _CLIP_SD = 2.0
 _BMI_RANGE_KG_PER_M2 = (18.5, 30.0)
 _SPEED_STEP_M_S = 0.05
@@ -102,8 +101,8 @@ class TaskConfig:
 def draw_subject(rng: np.random.Generator) -> Subject:
     """A person from the study's cohort distribution (see `_MALE_SHARE` and below)."""
     sex = SEXES[0] if rng.random() < _MALE_SHARE else SEXES[1]
-    height = _clipped_normal(rng, *_HEIGHT_MEAN_SD_M)
-    mass = _clipped_normal(rng, *_MASS_MEAN_SD_KG)
+    height = _clipped_normal(rng, *STUDY_HEIGHT_M)
+    mass = _clipped_normal(rng, *STUDY_MASS_KG)
     mass = float(np.clip(mass, _BMI_RANGE_KG_PER_M2[0] * height**2,
                          _BMI_RANGE_KG_PER_M2[1] * height**2))
     return Subject(height_m=round(height, 3), mass_kg=round(mass, 1), sex=sex,
