@@ -36,7 +36,7 @@ from exosim.trajectory import PELVIS_ROTATION, Trajectory, pelvis_matrix
 
 G = 9.81
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
-FREE_MOMENT_SD_NM_PER_KG = 0.005  # spread allowed for the free moment, Nm/kg
+FREE_MOMENT_SD_NM_PER_KG = 0.05  # spread allowed for the free moment, Nm/kg
 COP_PRIOR_START, COP_PRIOR_END = 0.1, 0.95  # CoP prior along the sole, heel = 0, toe = 1
 STANDING_AFTER_S = 0.4  # double support longer than this is standing
 SHARE_SD = 0.3  # how far moment balance may move a double-support load share
@@ -305,7 +305,8 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     lever = np.cross(prior[:, 0] - prior[:, 1], force)  # moment of a unit share shift
     a = np.concatenate([a, lever[..., None]], -1)
     spread = np.concatenate([spread, (both * SHARE_SD**2)[:, None]], 1)
-    shift = _least_norm(a, np.concatenate([x0, np.zeros((n, 1))], 1), spread, moment)[:, -1]
+    shift = _least_norm(a[:, :2], np.concatenate([x0, np.zeros((n, 1))], 1), spread,
+                        moment[:, :2])[:, -1]
     shares = shares + np.where(both, np.clip(shift, -shares[:, 0], shares[:, 1]), 0.0)[:, None] \
         * np.array([1.0, -1.0])
     foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
