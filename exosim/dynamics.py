@@ -166,14 +166,27 @@ def _has_passive_forces(model: mujoco.MjModel) -> bool:
                 or np.any(model.body_gravcomp) or model.opt.density or model.opt.viscosity)
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The runs of True in `mask` (T,): start and length of each run, and for each True sample
-    (in order) the fraction of its run elapsed at the sample's centre, (i + 0.5) / length."""
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The runs of True in `mask` (T,): start, stop (exclusive) and length of each run, and for
+    each True sample (in order) the fraction of its run elapsed at the sample's centre,
+    (i - start + 0.5) / length.
+
+    A run cut off by the start or the end of `mask` is taken to last as long as the runs inside
+    it do (their median, if that is longer), its elapsed fraction counted from the end it has:
+    a trajectory that starts or stops mid-stance is not a shorter stance."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
     start, length = edges[::2], edges[1::2] - edges[::2]
-    run = np.repeat(np.arange(len(start)), length)
-    elapsed = (np.flatnonzero(mask) - start[run] + 0.5) / length[run]
-    return start, length, elapsed
+    stop = start + length
+    inside = (start > 0) & (stop < len(mask))
+    if inside.any():
+        typical = np.median(length[inside])
+        length = np.where(inside, length, np.maximum(length, typical))
+    run = np.repeat(np.arange(len(start)), stop - start)
+    sample = np.flatnonzero(mask)
+    from_start = (start == 0) & (stop < len(mask))  # cut off at its beginning
+    elapsed = np.where(from_start[run], length[run] - (stop[run] - sample) + 0.5,
+                       sample - start[run] + 0.5) / length[run]
+    return start, stop, length, elapsed
 
 
 def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_nm: np.ndarray,
@@ -195,13 +208,17 @@ def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_
     along = cop_prior_m[:, 1] - cop_prior_m[:, 0]
     projected = np.clip(np.sum((zmp - cop_prior_m[:, 0]) * along, 1)
                         / np.maximum(np.sum(along**2, 1), 1e-9), 0.0, 1.0)
-    start, length, u = _runs(both)  # the double supports, [start, start + length)
-    run = np.repeat(np.arange(len(start)), length)
+    start, stop, length, u = _runs(both)  # the double supports
+    run = np.repeat(np.arange(len(start)), stop - start)
     sample = np.flatnonzero(both)
     # The leading foot is the one whose stance began most recently: its last swing sample (at
-    # or before the double support's start; -n if none) is the later one.
+    # or before the double support's start; -n if none) is the later one. A double support
+    # under way at the first sample ends with the trailing foot's lift-off.
     last_swing = np.maximum.accumulate(np.where(stance, -n, np.arange(n)[:, None]), axis=0)
-    lead = np.argmax(last_swing[start], axis=1)[run]
+    lead = np.argmax(last_swing[start], axis=1)
+    cut = (start == 0) & (stop < n)
+    lead[cut] = np.argmax(stance[stop[cut]], axis=1)
+    lead = lead[run]
     standing = (length / rate_hz > STANDING_AFTER_S)[run]
     rise = u**3 * (10 - 15 * u + 6 * u**2)
     walking, still = sample[~standing], sample[standing]
@@ -232,40 +249,104 @@ def split_force(force_n: np.ndarray, shares: np.ndarray, cop_prior_m: np.ndarray
     return np.stack([forward, lateral, vertical], -1)
 
 
-def _cop_system(foot_force: np.ndarray, prior: np.ndarray, loaded: np.ndarray, free_sd: float,
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The linear system A x = moment (about the origin) in the unknowns
-    x = (px_l, py_l, tz_l, px_r, py_r, tz_r): each foot's CoP on the belt and free moment, with
-    the prior x0 and the spread (variance) each unknown may move by (0 for an unloaded foot)."""
+@dataclass(frozen=True, eq=False)
+class _Soles:
+    """Each foot's sole projected on the belt plane (T samples, 2 feet).
+
+    Attributes:
+        heel: (T, 2, 3) heel point, z = 0, m.
+        axis: (T, 2, 3) unit vector from heel to toe.
+        lateral: (T, 2, 3) unit vector across the sole (axis turned +90° about the vertical).
+        length: (T, 2) heel-to-toe length, m.
+    """
+
+    heel: np.ndarray
+    axis: np.ndarray
+    lateral: np.ndarray
+    length: np.ndarray
+
+    @staticmethod
+    def along_belt(heel_m: np.ndarray, toe_m: np.ndarray) -> _Soles:
+        """From the heel and toe sites (T, 2, 3), m."""
+        flat = np.array([1.0, 1.0, 0.0])
+        axis = (toe_m - heel_m) * flat
+        length = np.linalg.norm(axis, axis=-1)
+        axis = axis / length[..., None]
+        lateral = np.stack([-axis[..., 1], axis[..., 0], axis[..., 2]], -1)
+        return _Soles(heel=heel_m * flat, axis=axis, lateral=lateral, length=length)
+
+    def point(self, u_m: np.ndarray, w_m: np.ndarray) -> np.ndarray:
+        """(T, 2, 3) the belt point `u_m` along and `w_m` across each sole (T, 2), m."""
+        return self.heel + u_m[..., None] * self.axis + w_m[..., None] * self.lateral
+
+    def bounds(self, half_width_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 6) lower and upper bounds of `_cop_system`'s unknowns: each CoP inside its sole,
+        free moments unbounded."""
+        inf = np.full(self.length.shape, np.inf)
+        half = np.full(self.length.shape, half_width_m)
+        lower = np.stack([np.zeros_like(inf), -half, -inf], -1).reshape(len(inf), 6)
+        upper = np.stack([self.length, half, inf], -1).reshape(len(inf), 6)
+        return lower, upper
+
+
+def _cop_system(foot_force: np.ndarray, sole: _Soles, along: np.ndarray, loaded: np.ndarray,
+                free_sd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The linear system A x + c = moment (about the origin) in the unknowns
+    x = (u_l, w_l, tz_l, u_r, w_r, tz_r): each foot's CoP in sole coordinates (u along the sole
+    from the heel, w across it, m) and free moment, with the prior x0 (CoP at `along` (T, 2) of
+    the sole, no free moment), the spread (variance) each unknown may move by (0 for an unloaded
+    foot) and the constant c."""
     n = len(foot_force)
     a = np.zeros((n, 3, 6))
     for k in range(2):
-        fx, fy, fz = foot_force[:, k].T
-        a[:, 0, 3 * k + 1] = fz
-        a[:, 1, 3 * k + 0] = -fz
-        a[:, 2, 3 * k + 0], a[:, 2, 3 * k + 1], a[:, 2, 3 * k + 2] = fy, -fx, 1.0
-    x0 = np.concatenate([np.concatenate([prior[:, k, :2], np.zeros((n, 1))], 1)
-                         for k in range(2)], 1)
+        a[:, :, 3 * k] = np.cross(sole.axis[:, k], foot_force[:, k])
+        a[:, :, 3 * k + 1] = np.cross(sole.lateral[:, k], foot_force[:, k])
+        a[:, 2, 3 * k + 2] = 1.0
+    c = np.cross(sole.heel, foot_force).sum(1)
+    x0 = np.zeros((n, 6))
+    x0[:, [0, 3]] = along * sole.length
     spread = (np.repeat(loaded, 3, axis=1)
               * np.tile([COP_PRIOR_SD_M**2, COP_PRIOR_SD_M**2, free_sd**2], 2))
-    return a, x0, spread
+    return a, x0, spread, c
 
 
 def _least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, target: np.ndarray,
                 ) -> np.ndarray:
     """Per sample, the x nearest x0 (in the metric 1/spread) with A x = target."""
     gram = (a * spread[:, None, :]) @ a.transpose(0, 2, 1)  # A diag(spread) A^T
-    gram += 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(a.shape[1])
+    scale = 1e-12 * np.trace(gram, axis1=1, axis2=2) + 1e-300  # 1e-300: every unknown held
+    gram += scale[:, None, None] * np.eye(a.shape[1])
     misfit = target - np.einsum("tij,tj->ti", a, x0)
     solved = np.linalg.solve(gram, misfit[..., None])[..., 0]
     return x0 + spread * np.einsum("tij,ti->tj", a, solved)
+
+
+def _bounded_least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, target: np.ndarray,
+                        lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """`_least_norm` with lower <= x <= upper: an unknown that leaves its bounds is held at the
+    bound it crossed and the others solved again, until none leaves (at most once per unknown).
+    Where the bounds leave no exact solution, A x misses the target: the pelvis residual."""
+    x0, spread = x0.copy(), spread.copy()
+    rows = np.arange(len(x0))
+    for _ in range(x0.shape[1]):
+        x = _least_norm(a, x0, spread, target)
+        held = np.clip(x, lower, upper)
+        # Hold the unknown furthest out of bounds (in its own spreads) in each sample.
+        beyond = np.abs(x - held) / np.sqrt(np.where(spread > 0, spread, np.inf))
+        worst = np.argmax(beyond, axis=1)
+        out = beyond[rows, worst] > 0
+        if not out.any():
+            break
+        x0[rows[out], worst[out]] = held[rows[out], worst[out]]
+        spread[rows[out], worst[out]] = 0.0
+    return np.clip(x, lower, upper)
 
 
 def stance_progress(stance: np.ndarray) -> np.ndarray:
     """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike)."""
     progress = np.zeros(stance.shape)
     for k in range(2):
-        progress[stance[:, k], k] = _runs(stance[:, k])[2]
+        progress[stance[:, k], k] = _runs(stance[:, k])[3]
     return progress
 
 
@@ -290,41 +371,33 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     moment_pelvis = np.einsum("tij,tj->ti", pelvis_mat, qfrc[:, root_dof + 3:root_dof + 6])
     moment = moment_pelvis + np.cross(pelvis_pos, force)
 
-    heel = found.site_pos[:, [model.site(f"sole_heel_{s}").id for s in SIDES]]  # (T, 2, 3)
-    toe = found.site_pos[:, [model.site(f"sole_toe_{s}").id for s in SIDES]]
+    sole = _Soles.along_belt(found.site_pos[:, [model.site(f"sole_heel_{s}").id for s in SIDES]],
+                             found.site_pos[:, [model.site(f"sole_toe_{s}").id for s in SIDES]])
     progress = stance_progress(trajectory.stance)
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
-    prior = heel + along[..., None] * (toe - heel)  # (T, 2, 3)
+    prior = sole.point(along * sole.length, np.zeros_like(along))  # (T, 2, 3), on the belt
     shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
     free_sd = FREE_MOMENT_SD_NM_PER_KG * built.person_mass_kg()
+    lower, upper = sole.bounds(built.dims.foot_width_m / 2)
     # Over double support the share itself may move (by about SHARE_SD) where that balances the
-    # moment better than the feet's centres of pressure alone can.
+    # horizontal moments (the zero-moment point) better than the feet's centres of pressure alone
+    # can. The vertical moment is left out here: it depends on how the fore-aft force is split,
+    # which the share changes non-linearly, and is balanced below by the free moments.
     both = (shares > 0).all(1)
     foot_force = split_force(force, shares, prior, com)
-    a, x0, spread = _cop_system(foot_force, prior, shares > 0, free_sd)
+    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
     lever = np.cross(prior[:, 0] - prior[:, 1], force)  # moment of a unit share shift
-    a = np.concatenate([a, lever[..., None]], -1)
-    spread = np.concatenate([spread, (both * SHARE_SD**2)[:, None]], 1)
-    shift = _least_norm(a[:, :2], np.concatenate([x0, np.zeros((n, 1))], 1), spread,
-                        moment[:, :2])[:, -1]
-    shares = shares + np.where(both, np.clip(shift, -shares[:, 0], shares[:, 1]), 0.0)[:, None] \
-        * np.array([1.0, -1.0])
+    shift = _bounded_least_norm(
+        np.concatenate([a, lever[..., None]], -1)[:, :2],
+        np.concatenate([x0, np.zeros((n, 1))], 1),
+        np.concatenate([spread, (both * SHARE_SD**2)[:, None]], 1), (moment - c)[:, :2],
+        np.concatenate([lower, -shares[:, :1]], 1),
+        np.concatenate([upper, shares[:, 1:]], 1))[:, -1]
+    shares = shares + np.where(both, shift, 0.0)[:, None] * np.array([1.0, -1.0])
     foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
-    a, x0, spread = _cop_system(foot_force, prior, shares > 0, free_sd)
-    x = _least_norm(a, x0, spread, moment)
-
-    # Keep each CoP inside its sole (heel-toe segment, ± half the foot width).
-    cop = np.stack([x[:, 0:2], x[:, 3:5]], 1)
-    half_width = built.dims.foot_width_m / 2
-    axis = toe[..., :2] - heel[..., :2]
-    length = np.linalg.norm(axis, axis=-1, keepdims=True)
-    axis = axis / length
-    lateral = np.stack([-axis[..., 1], axis[..., 0]], -1)
-    rel = cop - heel[..., :2]
-    u = np.clip(np.sum(rel * axis, -1), 0, length[..., 0])
-    w = np.clip(np.sum(rel * lateral, -1), -half_width, half_width)
-    cop = heel[..., :2] + u[..., None] * axis + w[..., None] * lateral
-    cop3 = np.concatenate([cop, np.zeros((n, 2, 1))], -1)
+    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
+    x = _bounded_least_norm(a, x0, spread, moment - c, lower, upper)
+    cop3 = sole.point(x[:, [0, 3]], x[:, [1, 4]])
     free = np.stack([x[:, 2], x[:, 5]], 1)
 
     # Residual on the pelvis: what the feet do not supply.

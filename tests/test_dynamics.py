@@ -142,8 +142,7 @@ def test_standing_still_puts_half_the_weight_on_each_foot():
     assert np.abs(result.moment_nm_per_kg).max() < 1e-6  # the symmetric pose needs no moment
 
 
-@pytest.mark.parametrize("speed", [0.5, 1.25, pytest.param(1.85, marks=pytest.mark.xfail(
-    strict=True, reason="issue 3 open: residual moment 0.21-0.24 Nm/kg RMS at 1.85 m/s"))])
+@pytest.mark.parametrize("speed", SPEEDS)
 def test_pelvis_residuals_are_small(walks, speed):
     _, result = walks[speed]
     force_rms = np.sqrt(np.mean(np.sum(result.residual_force_bw**2, 1)))
