@@ -10,11 +10,15 @@ Method (kinematics-only inverse dynamics, as with motion capture without force p
    41:2750; when standing, by where the wrench's centre of pressure lies between the feet,
    `load_shares`), and each foot's fore-aft force leans toward the centre of mass, so the
    leading foot brakes while the trailing foot pushes off (`split_force`).
-3. Each loaded foot's centre of pressure (on the belt plane) and free moment (about the vertical)
-   are the least-norm deviation from a prior (CoP travelling heel -> toe through stance, no free
-   moment) that reproduces the required moment exactly — over double support the load share
-   may move too (`SHARE_SD`) — and the CoP is then kept inside the foot's sole. What the feet
-   cannot supply is the pelvis residual.
+3. Each loaded foot's centre of pressure (on the belt plane, inside its sole) and free moment
+   (about the vertical) are the least-norm deviation from a prior (CoP travelling heel -> toe
+   through stance, no free moment) that reproduces the required moment exactly; a CoP that
+   would leave its sole is held at the sole's edge and the rest solved again
+   (`_bounded_least_norm`). Over double support the load share may move first (`SHARE_SD`),
+   where that balances the moments about the horizontal axes (the zero-moment point) better
+   than the centres of pressure alone; the moment about the vertical falls on the free moments,
+   as it must in single support. What the feet cannot supply (a zero-moment point outside
+   the support) is the pelvis residual.
 4. Joint moments are `mj_inverse`'s generalised forces minus the joint torques of the foot
    wrenches (J^T [M; F], with MuJoCo's motion of each degree of freedom, `cdof`).
 MuJoCo's own soft-contact forces are not used: along a prescribed trajectory they depend on

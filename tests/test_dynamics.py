@@ -151,6 +151,42 @@ def test_pelvis_residuals_are_small(walks, speed):
     assert moment_rms < 0.05
 
 
+def test_centres_of_pressure_lie_under_their_feet(walks):
+    built = build(SUBJECT, scene="none")
+    model, data = built.model, mujoco.MjData(built.model)
+    half_width = built.dims.foot_width_m / 2
+    for trajectory, result in walks.values():
+        qpos, _, _ = trajectory.mujoco_state(model)
+        for i in range(0, len(trajectory), 7):
+            data.qpos[:] = qpos[i]
+            mujoco.mj_kinematics(model, data)
+            for k, side in enumerate(SIDES):
+                if not np.isfinite(result.cop_m[i, k, 0]):
+                    continue
+                heel = data.site(f"sole_heel_{side}").xpos[:2]
+                axis = data.site(f"sole_toe_{side}").xpos[:2] - heel
+                rel = result.cop_m[i, k, :2] - heel
+                along = rel @ axis / (axis @ axis)
+                across = abs(axis[0] * rel[1] - axis[1] * rel[0]) / np.linalg.norm(axis)
+                assert -1e-9 <= along <= 1 + 1e-9 and across <= half_width + 1e-9
+
+
+def test_a_walk_cut_mid_double_support_shares_the_load_as_the_whole_walk(walks):
+    trajectory, whole = walks[1.25]
+    both = np.flatnonzero(trajectory.stance.all(1))
+    start, stop = both[len(both) // 3], both[2 * len(both) // 3]  # inside double supports
+    assert trajectory.stance[start].all() and trajectory.stance[stop - 1].all()
+    cut = Trajectory(**{**trajectory.__dict__,
+                        **{name: getattr(trajectory, name)[start:stop] for name in (
+                            "time_s", "q", "qd", "qdd", "belt_speed_m_s", "phase", "stance")}})
+    part = inverse_dynamics(build(SUBJECT, scene="none"), cut)
+    # Double supports last 53 or 54 samples here: a cut one, taken to last the median, may be
+    # a sample off (the smoothstep's steepest rise is 1.875 / 53 of the load per sample). Were
+    # the cut double supports squeezed into what is left of them, the shares would be off by
+    # up to a half.
+    np.testing.assert_allclose(part.grf_bw, whole.grf_bw[start:stop], atol=0.08)
+
+
 def _left_cycle(walk, values):
     trajectory, _ = walk
     strides = stride_windows(trajectory.heel_strikes()[:, 0])

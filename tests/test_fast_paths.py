@@ -88,9 +88,11 @@ def test_inverse_pass_equals_mj_inverse(scene: str, exo: ExoSpec | None) -> None
 
 
 def test_stance_progress_counts_each_stance_from_its_heel_strike() -> None:
+    """The right foot's last stance, cut off by the end after one sample, is taken to last as
+    long as its whole stance before (4 samples); the left foot has no whole stance to go by."""
     stance = np.array([[1, 1, 0, 0, 1, 1, 1, 1], [0, 1, 1, 1, 1, 0, 0, 1]], bool).T
     expected = np.array([[0.25, 0.75, 0, 0, 0.125, 0.375, 0.625, 0.875],
-                         [0, 0.125, 0.375, 0.625, 0.875, 0, 0, 0.5]]).T
+                         [0, 0.125, 0.375, 0.625, 0.875, 0, 0, 0.125]]).T
     np.testing.assert_array_equal(stance_progress(stance), expected)
 
 
