@@ -330,19 +330,22 @@ def _bounded_least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, targe
     """`_least_norm` with lower <= x <= upper: an unknown that leaves its bounds is held at the
     bound it crossed and the others solved again, until none leaves (at most once per unknown).
     Where the bounds leave no exact solution, A x misses the target: the pelvis residual."""
+    x = _least_norm(a, x0, spread, target)
+    rows = np.arange(len(x))  # the samples still solved
     x0, spread = x0.copy(), spread.copy()
-    rows = np.arange(len(x0))
-    for _ in range(x0.shape[1]):
-        x = _least_norm(a, x0, spread, target)
-        held = np.clip(x, lower, upper)
+    for _ in range(x.shape[1]):
+        held = np.clip(x[rows], lower[rows], upper[rows])
         # Hold the unknown furthest out of bounds (in its own spreads) in each sample.
-        beyond = np.abs(x - held) / np.sqrt(np.where(spread > 0, spread, np.inf))
+        beyond = np.abs(x[rows] - held) / np.sqrt(np.where(spread[rows] > 0, spread[rows],
+                                                           np.inf))
         worst = np.argmax(beyond, axis=1)
-        out = beyond[rows, worst] > 0
-        if not out.any():
+        out = beyond[np.arange(len(rows)), worst] > 0
+        rows, worst, held = rows[out], worst[out], held[out]
+        if not len(rows):
             break
-        x0[rows[out], worst[out]] = held[rows[out], worst[out]]
-        spread[rows[out], worst[out]] = 0.0
+        x0[rows, worst] = held[np.arange(len(rows)), worst]
+        spread[rows, worst] = 0.0
+        x[rows] = _least_norm(a[rows], x0[rows], spread[rows], target[rows])
     return np.clip(x, lower, upper)
 
 
