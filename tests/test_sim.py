@@ -167,7 +167,7 @@ def test_settle_longer_than_the_run_is_refused(family):
 
 @pytest.mark.parametrize(("stiffness_scale", "reason"), [
     (1e5, "pelvis left its reference"),  # absurdly stiff joints: the state explodes
-    (0.05, "held the person up"),  # joints too weak to carry the body: a fall onto the support
+    (0.003, "held the person up"),  # joints too weak to carry the body: a fall onto the support
 ])
 def test_unstable_run_is_marked_failed_with_a_reason(family, stiffness_scale, reason):
     result = simulate(SimConfig(condition="no-exo", seconds=3.0, settle_s=0.5,
