@@ -33,6 +33,7 @@ from training.data import (
     generate,
     load,
     make_protocol,
+    physics_digest,
 )
 
 SMALL = DatasetConfig(n_subjects=3, n_male=2, seed=1, protocol="short", encoder_bits=12,
@@ -106,6 +107,20 @@ def test_bad_config_is_refused(bad: dict) -> None:
 def test_config_hash_ignores_int_for_float() -> None:
     assert config_hash(replace(SMALL, rate_hz=100, encoder_noise_rad=0)) == config_hash(
         replace(SMALL, encoder_noise_rad=0.0))
+
+
+def test_config_hash_follows_the_physics_core(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Labels made by another version of the inverse dynamics or the model get another hash."""
+    before = config_hash(SMALL)
+    read = Path.read_bytes
+    for edited in ("dynamics.py", "humanoid.xml"):
+        monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
+            b"# edited" if path.name == edited else b""))
+        physics_digest.cache_clear()
+        assert config_hash(SMALL) != before
+    monkeypatch.setattr(Path, "read_bytes", read)
+    physics_digest.cache_clear()
+    assert config_hash(SMALL) == before
 
 
 def test_generate_then_load_round_trip(small: Path) -> None:
