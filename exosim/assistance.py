@@ -48,6 +48,7 @@ from exosim.gait import GaitFamily, gait_family
 from exosim.grids import DECIMALS
 from exosim.io import write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
+from exosim.provenance import run_digest
 from exosim.sim import SimConfig, simulate
 from exosim.subject import DEFAULT_SUBJECT, Subject
 from exosim.sweep import NO_CONTROLLER, CellResult, cell_result, error_result
@@ -256,10 +257,10 @@ def _identity(run: SimConfig) -> dict[str, Any]:
 
 
 def cell_key(run: SimConfig) -> str:
-    """16 hex digits of the SHA-256 of the run's config (but the person's name): the cell's
-    file name."""
+    """16 hex digits of the SHA-256 of the run's config (but the person's name) and the code
+    that runs it (`exosim.provenance.run_digest`): the cell's file name."""
     text = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION,
-                       "run": _identity(run)}, sort_keys=True)
+                       "run": _identity(run), "code": run_digest()}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

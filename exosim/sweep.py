@@ -44,6 +44,7 @@ from exosim.executors import Executor, LocalExecutor
 from exosim.grids import DECIMALS, parse_values
 from exosim.io import write_bytes_atomic, write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
+from exosim.provenance import run_digest
 from exosim.sim import CONDITIONS, METRIC_KEYS, SimConfig, SimResult
 from exosim.subject import DEFAULT_SUBJECT, Subject
 
@@ -149,10 +150,11 @@ class Cell:
 
     @cached_property
     def key(self) -> str:
-        """16 hex digits of the SHA-256 of the run's config: the cell's file name (computed once:
-        building the config looks up the controller registry)."""
-        text = json.dumps({"format_version": FORMAT_VERSION, "run": self.sim_config().to_dict()},
-                          sort_keys=True)
+        """16 hex digits of the SHA-256 of the run's config and the code that runs it
+        (`exosim.provenance.run_digest`): the cell's file name (computed once: building the
+        config looks up the controller registry)."""
+        text = json.dumps({"format_version": FORMAT_VERSION, "run": self.sim_config().to_dict(),
+                           "code": run_digest()}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @property

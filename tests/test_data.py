@@ -16,6 +16,7 @@ import pytest
 from matplotlib.figure import Figure
 from scipy.signal import butter, filtfilt, welch
 
+from exosim import provenance
 from exosim.dynamics import inverse_dynamics
 from exosim.gait import reference_gait
 from exosim.model import build
@@ -33,7 +34,6 @@ from training.data import (
     generate,
     load,
     make_protocol,
-    physics_digest,
 )
 
 SMALL = DatasetConfig(n_subjects=3, n_male=2, seed=1, protocol="short", encoder_bits=12,
@@ -109,17 +109,19 @@ def test_config_hash_ignores_int_for_float() -> None:
         replace(SMALL, encoder_noise_rad=0.0))
 
 
-def test_config_hash_follows_the_physics_core(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Labels made by another version of the inverse dynamics or the model get another hash."""
+def test_config_hash_follows_the_code_that_makes_the_labels(monkeypatch: pytest.MonkeyPatch,
+                                                            ) -> None:
+    """Labels made by another inverse dynamics or model get another hash; an edit to code the
+    dataset does not use (the sweep) keeps it."""
     before = config_hash(SMALL)
     read = Path.read_bytes
-    for edited in ("dynamics.py", "humanoid.xml"):
+    for edited, changes in (("dynamics.py", True), ("humanoid.xml", True), ("sweep.py", False)):
         monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
             b"# edited" if path.name == edited else b""))
-        physics_digest.cache_clear()
-        assert config_hash(SMALL) != before
+        provenance.digest.cache_clear()
+        assert (config_hash(SMALL) != before) == changes, edited
     monkeypatch.setattr(Path, "read_bytes", read)
-    physics_digest.cache_clear()
+    provenance.digest.cache_clear()
     assert config_hash(SMALL) == before
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from exosim import cli
+from exosim import cli, provenance
 from exosim.executors import LocalExecutor, RayExecutor, make_executor
 from exosim.protocols import STUDY_SPEEDS_M_S
 from exosim.sim import METRIC_KEYS
@@ -140,6 +140,24 @@ def test_study_cohort_matches_the_published_figures():
 
 
 # --- cells --------------------------------------------------------------------------------------
+def test_cell_keys_follow_the_code_that_runs_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A changed controller, simulation or set of shipped weights means other results: a
+    resumed sweep must not take the old ones; an edit to the training code keeps them."""
+    config = SweepConfig(speeds_m_s=(1.0,), conditions=("assist-on",), controller="gmf",
+                         seconds=5.0)
+    before = config.cells[0].key
+    read = Path.read_bytes
+    for edited, changes in (("gmf.py", True), ("sim.py", True), ("gmf_gru.safetensors", True),
+                            ("experiments.py", False)):
+        monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
+            b"#" if path.name == edited else b""))
+        provenance.digest.cache_clear()
+        assert (config.cells[0].key != before) == changes, edited
+    monkeypatch.setattr(Path, "read_bytes", read)
+    provenance.digest.cache_clear()
+    assert config.cells[0].key == before
+
+
 def test_cells_cover_the_grid_once():
     people = (DEFAULT_SUBJECT, Subject(1.6, 60.0, "female", name="f"))
     config = SweepConfig(subjects=people, speeds_m_s=(0.8, 1.2), controller="oracle",

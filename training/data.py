@@ -18,8 +18,8 @@ The first 0.1 s of the protocol holds the differentiator's start-up transient.
 Folder layout (format version `FORMAT_VERSION`):
 - `manifest.json`: `format`, `format_version`, `config` (the `DatasetConfig` fields),
   `processing` (fixed constants: format version, derivative cut-off, label filter order; and
-  `physics_sha256`, a digest of the physics core's source and models, so that a dataset made by
-  another version of exosim is never taken for this one's),
+  `source_sha256`, `exosim.provenance.digest` of this module, all it imports from exosim and the
+  models, so that a dataset made by other code is never taken for this code's),
   `config_hash` (SHA-256 of the canonical JSON of config and processing), `channels`, and per
   subject `id`, `file`, `sha256` (of the file), `mass_kg`, `height_m`, `sex`, `seed` (gait
   style), `n_samples`, `segments` (one per hold, or one for the whole protocol: `speed_m_s`,
@@ -44,7 +44,6 @@ Changing the simulation code (gait, dynamics) does not change the hash: delete t
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import json
 import math
@@ -58,8 +57,8 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 from tqdm import tqdm
 
-import exosim
 from controllers.weights import CHANNELS
+from exosim import provenance
 from exosim.cohort import (
     SEX_HEIGHT_DIFFERENCE_M,
     STUDY_HEIGHT_M,
@@ -72,7 +71,7 @@ from exosim.dynamics import inverse_dynamics
 from exosim.exo import ExoSpec
 from exosim.gait import reference_gait
 from exosim.io import write_bytes_atomic, write_json_atomic
-from exosim.model import ASSETS_DIR, build
+from exosim.model import build
 from exosim.parallel import single_threaded_workers
 from exosim.protocols import SpeedProfile, study
 from exosim.sensors import DERIVATIVE_CUTOFF_HZ, differentiate, encode
@@ -177,21 +176,8 @@ def config_hash(config: DatasetConfig) -> str:
 
 def _processing() -> dict:
     return {"format_version": FORMAT_VERSION, "derivative_cutoff_hz": DERIVATIVE_CUTOFF_HZ,
-            "label_filter_order": LABEL_FILTER_ORDER, "physics_sha256": physics_digest()}
-
-
-@functools.cache
-def physics_digest() -> str:
-    """SHA-256 (hex) of what makes the labels: every source and data file of the `exosim`
-    package and the MJCF models, by path relative to their folder."""
-    digest = hashlib.sha256()
-    package = Path(exosim.__file__).parent
-    files = [(f"exosim/{p.relative_to(package)}", p) for p in package.rglob("*")
-             if p.is_file() and p.suffix in (".py", ".csv", ".json")]
-    files += [(f"mjcf/{p.name}", p) for p in ASSETS_DIR.glob("*.xml")]
-    for name, path in sorted(files):
-        digest.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
-    return digest.hexdigest()
+            "label_filter_order": LABEL_FILTER_ORDER,
+            "source_sha256": provenance.digest((__name__,))}
 
 
 def cohort(config: DatasetConfig) -> list[Subject]:

@@ -1,0 +1,66 @@
+"""Digests of the code and files that results are made by.
+
+A cached dataset or a resumed sweep is reused only when its key matches; these digests go into
+those keys, so that results made by other code (a changed inverse dynamics, controller or set of
+weights) are never taken for this code's, while edits elsewhere keep them valid.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]  # the repository: exosim/, controllers/, assets/
+PACKAGES = ("exosim", "controllers", "training")
+MODELS = (("exosim/data", "*.csv"), ("exosim/data", "*.json"), ("assets/mjcf", "*.xml"))
+
+
+def _source(module: str) -> Path | None:
+    """The file of `module` (dotted, one of PACKAGES), None if it is not a module of ours."""
+    base = ROOT.joinpath(*module.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if module.split(".")[0] in PACKAGES and path.is_file():
+            return path
+    return None
+
+
+def _imported_sources(modules: tuple[str, ...]) -> set[Path]:
+    """The files of `modules` and of every module of ours they import, directly or not."""
+    found, todo = set(), [path for path in map(_source, modules) if path]
+    while todo:
+        path = todo.pop()
+        if path in found:
+            continue
+        found.add(path)
+        for node in ast.walk(ast.parse(path.read_text("utf-8"))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+            else:
+                continue
+            todo += [source for source in map(_source, names) if source and source not in found]
+    return found
+
+
+@functools.cache
+def digest(modules: tuple[str, ...], globs: tuple[tuple[str, str], ...] = MODELS) -> str:
+    """SHA-256 (hex) of the source of `modules` and of what they import from our packages, and
+    of the files matching the (folder, pattern) `globs` under ROOT, each by its path relative to
+    ROOT and its bytes."""
+    files = _imported_sources(modules) | {path for folder, pattern in globs
+                                          for path in (ROOT / folder).glob(pattern)}
+    out = hashlib.sha256()
+    for path in sorted(files):
+        out.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return out.hexdigest()
+
+
+def run_digest() -> str:
+    """What a closed-loop run is made by: the simulation and what it imports, every controller,
+    the models and the shipped weights."""
+    controllers = tuple(f"controllers.{path.stem}" for path in (ROOT / "controllers").glob("*.py"))
+    return digest(("exosim.sim", "exosim.control", *controllers),
+                  (*MODELS, ("assets/weights", "*.safetensors")))
