@@ -40,7 +40,10 @@ from exosim.trajectory import PELVIS_ROTATION, Trajectory, pelvis_matrix
 
 G = 9.81
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
-FREE_MOMENT_SD_NM_PER_KG = 0.05  # spread allowed for the free moment, Nm/kg
+# Spread allowed for the free moment, Nm/kg: about what a lateral CoP shift gives against the
+# fore-aft force, so that over double support the vertical moment falls on the free moments
+# (as it must in single support) rather than on CoPs pushed across the soles.
+FREE_MOMENT_SD_NM_PER_KG = 0.05
 COP_PRIOR_START, COP_PRIOR_END = 0.1, 0.95  # CoP prior along the sole, heel = 0, toe = 1
 STANDING_AFTER_S = 0.4  # double support longer than this is standing
 SHARE_SD = 0.3  # how far moment balance may move a double-support load share

@@ -45,16 +45,30 @@ def _imported_sources(modules: tuple[str, ...]) -> set[Path]:
     return found
 
 
+def _code(path: Path) -> bytes:
+    """What of a Python file runs: its syntax tree without docstrings (comments and layout are
+    not in it)."""
+    tree = ast.parse(path.read_bytes())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        first = body[0] if isinstance(body, list) and body else None
+        if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(
+                first.value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree).encode()
+
+
 @functools.cache
 def digest(modules: tuple[str, ...], globs: tuple[tuple[str, str], ...] = MODELS) -> str:
-    """SHA-256 (hex) of the source of `modules` and of what they import from our packages, and
-    of the files matching the (folder, pattern) `globs` under ROOT, each by its path relative to
-    ROOT and its bytes."""
+    """SHA-256 (hex) of the code of `modules` and of what they import from our packages (`_code`:
+    comments and docstrings do not count), and of the files matching the (folder, pattern)
+    `globs` under ROOT (their bytes), each by its path relative to ROOT."""
     files = _imported_sources(modules) | {path for folder, pattern in globs
                                           for path in (ROOT / folder).glob(pattern)}
     out = hashlib.sha256()
     for path in sorted(files):
-        out.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+        content = _code(path) if path.suffix == ".py" else path.read_bytes()
+        out.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + content + b"\0")
     return out.hexdigest()
 
 

@@ -111,15 +111,19 @@ def test_config_hash_ignores_int_for_float() -> None:
 
 def test_config_hash_follows_the_code_that_makes_the_labels(monkeypatch: pytest.MonkeyPatch,
                                                             ) -> None:
-    """Labels made by another inverse dynamics or model get another hash; an edit to code the
-    dataset does not use (the sweep) keeps it."""
+    """Labels made by another inverse dynamics or model get another hash; a comment, or an edit
+    to code the dataset does not use (the sweep), keeps it."""
     before = config_hash(SMALL)
     read = Path.read_bytes
-    for edited, changes in (("dynamics.py", True), ("humanoid.xml", True), ("sweep.py", False)):
-        monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
-            b"# edited" if path.name == edited else b""))
+    statement, comment = b"\nEDITED = 1\n", b"\n# a comment\n"
+    for edited, added, changes in (("dynamics.py", statement, True),
+                                   ("humanoid.xml", comment, True),
+                                   ("dynamics.py", comment, False),
+                                   ("sweep.py", statement, False)):
+        monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited, added=added: read(
+            path) + (added if path.name == edited else b""))
         provenance.digest.cache_clear()
-        assert (config_hash(SMALL) != before) == changes, edited
+        assert (config_hash(SMALL) != before) == changes, (edited, added)
     monkeypatch.setattr(Path, "read_bytes", read)
     provenance.digest.cache_clear()
     assert config_hash(SMALL) == before

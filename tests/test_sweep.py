@@ -150,7 +150,7 @@ def test_cell_keys_follow_the_code_that_runs_them(monkeypatch: pytest.MonkeyPatc
     for edited, changes in (("gmf.py", True), ("sim.py", True), ("gmf_gru.safetensors", True),
                             ("experiments.py", False)):
         monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
-            b"#" if path.name == edited else b""))
+            b"\nEDITED = 1\n" if path.name == edited else b""))
         provenance.digest.cache_clear()
         assert (config.cells[0].key != before) == changes, edited
     monkeypatch.setattr(Path, "read_bytes", read)
