@@ -73,8 +73,8 @@ def digest(modules: tuple[str, ...], globs: tuple[tuple[str, str], ...] = MODELS
 
 
 def run_digest() -> str:
-    """What a closed-loop run is made by: the simulation and what it imports, every controller,
-    the models and the shipped weights."""
+    """What a closed-loop run is made by: the simulation and what it imports, every controller of
+    `controllers/` (not those other packages register), the models and the shipped weights."""
     controllers = tuple(f"controllers.{path.stem}" for path in (ROOT / "controllers").glob("*.py"))
     return digest(("exosim.sim", "exosim.control", *controllers),
                   (*MODELS, ("assets/weights", "*.safetensors")))
