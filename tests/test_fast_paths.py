@@ -18,7 +18,13 @@ from controllers.gru_numpy import Decoder, GRUEstimator, piecewise_linear
 from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, clip
 from controllers.weights import MIRROR, BodyRange, expected_shapes, load_weights, save_weights
 from exosim.cycle_fit import N_KNOTS, _NormalEquations
-from exosim.dynamics import _id_model, _inverse_pass, load_shares, stance_progress
+from exosim.dynamics import (
+    _bounded_least_norm,
+    _id_model,
+    _inverse_pass,
+    load_shares,
+    stance_progress,
+)
 from exosim.exo import ExoSpec
 from exosim.model import build
 from exosim.sensors import Differentiator, LowPass, differentiate
@@ -85,6 +91,15 @@ def test_inverse_pass_equals_mj_inverse(scene: str, exo: ExoSpec | None) -> None
         np.testing.assert_array_equal(found.site_pos[i], data.site_xpos)
         np.testing.assert_array_equal(found.cdof[i], data.cdof)
         np.testing.assert_array_equal(found.com[i], data.subtree_com[pelvis])
+
+
+def test_bounded_least_norm_holds_an_unknown_at_its_bound_and_solves_the_rest() -> None:
+    """min x1^2 + x2^2 with x1 + x2 = 2 and x1 <= 0.5: (0.5, 1.5), where solving and then clipping
+    would give (0.5, 1) and miss the target; a second sample needs no bound: (1, 1)."""
+    a = np.ones((2, 1, 2))
+    x = _bounded_least_norm(a, np.zeros((2, 2)), np.ones((2, 2)), np.full((2, 1), 2.0),
+                            np.full((2, 2), -np.inf), np.array([[0.5, np.inf], [np.inf, np.inf]]))
+    np.testing.assert_allclose(x, [[0.5, 1.5], [1.0, 1.0]], atol=1e-12)
 
 
 def test_stance_progress_counts_each_stance_from_its_heel_strike() -> None:
