@@ -18,23 +18,25 @@ MODELS = (("exosim/data", "*.csv"), ("exosim/data", "*.json"), ("assets/mjcf", "
 
 
 def _source(module: str) -> Path | None:
-    """The file of `module` (dotted, one of PACKAGES), None if it is not a module of ours."""
+    """The file of `module` (dotted, one of PACKAGES), None if it is not a module of ours or is
+    this one (how a digest is taken does not make results)."""
     base = ROOT.joinpath(*module.split("."))
     for path in (base.with_suffix(".py"), base / "__init__.py"):
-        if module.split(".")[0] in PACKAGES and path.is_file():
+        if module.split(".")[0] in PACKAGES and path.is_file() and path != Path(__file__).resolve():
             return path
     return None
 
 
-def _imported_sources(modules: tuple[str, ...]) -> set[Path]:
-    """The files of `modules` and of every module of ours they import, directly or not."""
-    found, todo = set(), [path for path in map(_source, modules) if path]
+def _imported_trees(modules: tuple[str, ...]) -> dict[Path, ast.Module]:
+    """The syntax trees of `modules` and of every module of ours they import, directly or not,
+    by file (each file parsed once)."""
+    found, todo = {}, [path for path in map(_source, modules) if path]
     while todo:
         path = todo.pop()
         if path in found:
             continue
-        found.add(path)
-        for node in ast.walk(ast.parse(path.read_text("utf-8"))):
+        tree = found[path] = ast.parse(path.read_bytes())
+        for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 names = [alias.name for alias in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
@@ -45,10 +47,9 @@ def _imported_sources(modules: tuple[str, ...]) -> set[Path]:
     return found
 
 
-def _code(path: Path) -> bytes:
+def _code(tree: ast.Module) -> bytes:
     """What of a Python file runs: its syntax tree without docstrings (comments and layout are
-    not in it)."""
-    tree = ast.parse(path.read_bytes())
+    not in it). Takes the docstrings out of `tree`."""
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
         first = body[0] if isinstance(body, list) and body else None
@@ -63,12 +64,12 @@ def digest(modules: tuple[str, ...], globs: tuple[tuple[str, str], ...] = MODELS
     """SHA-256 (hex) of the code of `modules` and of what they import from our packages (`_code`:
     comments and docstrings do not count), and of the files matching the (folder, pattern)
     `globs` under ROOT (their bytes), each by its path relative to ROOT."""
-    files = _imported_sources(modules) | {path for folder, pattern in globs
-                                          for path in (ROOT / folder).glob(pattern)}
+    contents = {path: _code(tree) for path, tree in _imported_trees(modules).items()}
+    contents |= {path: path.read_bytes() for folder, pattern in globs
+                 for path in (ROOT / folder).glob(pattern)}
     out = hashlib.sha256()
-    for path in sorted(files):
-        content = _code(path) if path.suffix == ".py" else path.read_bytes()
-        out.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + content + b"\0")
+    for path in sorted(contents):
+        out.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + contents[path] + b"\0")
     return out.hexdigest()
 
 
