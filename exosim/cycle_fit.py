@@ -9,6 +9,10 @@ translation and both legs that minimise, by Gauss-Newton (Levenberg-Marquardt) l
 - the stance feet's deviation from poses that roll heel -> forefoot on the belt without slipping
   (`CONTACT_SD_M`, `CONTACT_SD_RAD`), extended by a landing before heel strike and a lift-off
   after toe-off in which the foot is near the belt and moving with it;
+- the stance feet's slip: the velocity of every contact sphere's lowest point that is on or
+  within `SLIP_BAND_M` of the belt against the belt's (`SLIP_SD_M_S`; friction holds a touching
+  foot whatever its load, so this does not loosen as the position targets do), and any sphere's
+  depth below the belt (`PENETRATION_SD_M`);
 - the distance of the zero-moment point (the CoP the whole-body motion needs:
   p = c - (c_z c'' - L'/m) / (g + c_z''), c the CoM, L the angular momentum about it) from the
   CoP prior under the stance foot (heel to toe through stance), which over double support moves
@@ -45,6 +49,11 @@ CONVERGED_RELATIVE = 1e-3  # stop once an accepted step lowers the cost by less 
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
+SLIP_SD_M_S = 0.01  # stance contact point's velocity against the belt's, m/s
+SLIP_BAND_M = 0.003  # contact spheres this close to the belt are held by friction too
+SLIP_HOLD_RAMP = (0.15, 0.1)  # fractions of stance over which the hold builds up and lets go
+SLIP_HOLD_FLOOR = 0.05  # the hold's weight at heel strike and toe-off
+PENETRATION_SD_M = 0.001  # depth of a contact sphere below the belt (one-sided), m
 MIN_CONTACT_LOAD = 0.1  # below this load share a stance foot's contact stops loosening
 EDGE_SD_FACTOR = 2.7  # landing and lift-off targets are softer
 ZMP_SD_M = 0.02
@@ -103,10 +112,15 @@ class _Body:
                      momentum=np.empty((n, 3)), foot_pos=np.empty((n, 2, 3)),
                      foot_mat=np.empty((n, 2, 3, 3)),
                      foot_jac=np.empty((n, 2, 6, len(self.dofs))),
-                     lowest=np.empty((n, 2)), lowest_jac=np.empty((n, 2, len(self.dofs))))
+                     lowest=np.empty((n, 2)), lowest_jac=np.empty((n, 2, len(self.dofs))),
+                     heights=np.empty((n, 2, len(_CONTACT_SPHERES))),
+                     contact_vel=np.empty((n, 2, len(_CONTACT_SPHERES), 2)),
+                     contact_vel_jac=np.empty((n, 2, len(_CONTACT_SPHERES), 2,
+                                               len(self.dofs))))
         jacp, jacr = self.jacp, self.jacr
         for i in range(n):
             self.set(q[i], quaternions[i])
+            d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[i, :3], omega[i], qd[i, 6:]
             out.com[i] = d.subtree_com[self.pelvis]
             mujoco.mj_jacSubtreeCom(m, d, jacp, self.pelvis)
             out.com_jac[i] = jacp[:, self.dofs]
@@ -118,9 +132,14 @@ class _Body:
                 out.foot_jac[i, k, 3:] = jacr[:, self.dofs]
                 heights = d.geom_xpos[self.spheres[k], 2] - self.radii
                 low = int(np.argmin(heights))
-                mujoco.mj_jac(m, d, jacp, None, d.geom_xpos[self.spheres[k][low]], self.foot[k])
-                out.lowest[i, k], out.lowest_jac[i, k] = heights[low], jacp[2, self.dofs]
-            d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[i, :3], omega[i], qd[i, 6:]
+                out.heights[i, k] = heights
+                for c, geom in enumerate(self.spheres[k]):
+                    bottom = d.geom_xpos[geom] - [0.0, 0.0, self.radii[c]]
+                    mujoco.mj_jac(m, d, jacp, None, bottom, self.foot[k])
+                    if c == low:
+                        out.lowest[i, k], out.lowest_jac[i, k] = heights[c], jacp[2, self.dofs]
+                    out.contact_vel[i, k, c] = jacp[:2] @ d.qvel
+                    out.contact_vel_jac[i, k, c] = jacp[:2, self.dofs]
             mujoco.mj_comVel(m, d)
             mujoco.mj_subtreeVel(m, d)
             out.momentum[i] = d.subtree_angmom[self.pelvis]
@@ -138,6 +157,8 @@ class _Poses:
         foot_jac: (N, 2, 6, V) the feet's translational and rotational Jacobians.
         lowest: (N, 2) height of each foot's lowest contact sphere above the belt, m;
             lowest_jac: (N, 2, V) its gradient.
+        contact_vel: (N, 2, 2) horizontal velocity of the lowest point of that sphere, m/s;
+            contact_vel_jac: (N, 2, 2, V) its gradient in the fitted variables' rates.
     """
 
     com: np.ndarray
@@ -148,6 +169,9 @@ class _Poses:
     foot_jac: np.ndarray
     lowest: np.ndarray
     lowest_jac: np.ndarray
+    heights: np.ndarray
+    contact_vel: np.ndarray
+    contact_vel_jac: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,6 +278,18 @@ def foot_targets(body: _Body, side: int, pos: np.ndarray, mat: np.ndarray,
     toe = origin + np.einsum("nij,j->ni", rot, body.sole[side][1])
     cop = (heel + along[:, None] * (toe - heel))[:, :2]
     return FootTargets(idx, in_stance, origin, rot, cop)
+
+
+def _slip_hold(n_stance: int) -> np.ndarray:
+    """(n_stance,) weight of the no-slip residual over a stance: a smoothstep from
+    `SLIP_HOLD_FLOOR` to 1 over the first `SLIP_HOLD_RAMP[0]` of the stance and back over the last
+    `SLIP_HOLD_RAMP[1]`. Friction takes hold as the foot is loaded; holding the contact point at
+    belt speed from the very sample of heel strike to that of toe-off would jerk the leg there."""
+    u = np.arange(n_stance) / n_stance
+    rise = np.clip(u / SLIP_HOLD_RAMP[0], 0, 1)
+    fall = np.clip((1 - u) / SLIP_HOLD_RAMP[1], 0, 1)
+    ramp = np.minimum(rise, fall)
+    return np.maximum(ramp * ramp * (3 - 2 * ramp), SLIP_HOLD_FLOOR)
 
 
 def _reference_feet(body: _Body, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -418,6 +454,7 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     var_cols = np.array([INDEX[n] for n in _VARIABLES])
     n_var = len(var_cols)
     index, weights = bspline.basis_weights(phase, N_KNOTS)
+    weights_d = [weights, *(bspline.basis_weights(phase, N_KNOTS, d)[1] for d in (1, 2))]
     # Fixed coordinates: least-squares spline of the reference; variables start there too.
     basis = np.zeros((N_SAMPLES, N_KNOTS))
     np.put_along_axis(basis, index, weights, axis=1)
@@ -448,20 +485,14 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     def sample_cols(sample: np.ndarray) -> np.ndarray:
         """(R, n_var * 4) columns of the spline unknowns that move q at each sample."""
         return (np.arange(n_var)[None, :, None] * N_KNOTS + index[sample][:, None, :]).reshape(
-            len(sample), -1)
+            len(sample), 4 * n_var)
 
-    def sample_vals(sample: np.ndarray, gradient: np.ndarray) -> np.ndarray:
-        """(R, n_var * 4) Jacobian entries from d(residual)/d(variables) (R, n_var)."""
-        return (gradient[:, :, None] * weights[sample][:, None, :]).reshape(len(sample), -1)
-
-    index_dd, weights_dd = bspline.basis_weights(phase, N_KNOTS, derivative=2)
-
-    def sample_cols_dd(sample: np.ndarray) -> np.ndarray:
-        return (np.arange(n_var)[None, :, None] * N_KNOTS
-                + index_dd[sample][:, None, :]).reshape(len(sample), -1)
-
-    def sample_vals_dd(sample: np.ndarray, gradient: np.ndarray) -> np.ndarray:
-        return (gradient[:, :, None] * weights_dd[sample][:, None, :]).reshape(len(sample), -1)
+    def sample_vals(sample: np.ndarray, gradient: np.ndarray, derivative: int = 0,
+                    ) -> np.ndarray:
+        """(R, n_var * 4) Jacobian entries from d(residual)/d(variables) (R, n_var), or from
+        d(residual)/d(the variables' `derivative`-th phase derivative)."""
+        return (gradient[:, :, None] * weights_d[derivative][sample][:, None, :]).reshape(
+            len(sample), 4 * n_var)
 
     def assemble(x: np.ndarray) -> tuple[scipy.sparse.csr_matrix, np.ndarray, float]:
         s, td = unknowns_to_state(x)
@@ -503,6 +534,21 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             res.add((np.concatenate([error_p, error_r], 1) / spread).ravel(),
                     np.hstack([sample_cols(rows), td_cols[:, None]]),
                     np.hstack([sample_vals(rows, gradient), td_vals.reshape(-1, 1)]))
+            # No slip: every sphere on or near the belt moves with it (friction holds it however
+            # light the load), and none sinks into it.
+            rows = i[target.in_stance]
+            hold_sd = SLIP_SD_M_S / _slip_hold(len(rows))
+            for c in range(len(_CONTACT_SPHERES)):
+                height = poses.heights[rows, k, c]
+                on = (height <= poses.lowest[rows, k]) | (height < SLIP_BAND_M)
+                held, sd_held = np.repeat(rows[on], 2), np.repeat(hold_sd[on], 2)
+                slip = (poses.contact_vel[rows[on], k, c] - [-speed_m_s, 0.0]).ravel()
+                gradient = poses.contact_vel_jac[rows[on], k, c].reshape(-1, n_var)
+                res.add(slip / sd_held, sample_cols(held),
+                        sample_vals(held, gradient * (stride_frequency_hz / sd_held[:, None]), 1))
+            deep = i[poses.lowest[i, k] < 0]
+            res.add(poses.lowest[deep, k] / PENETRATION_SD_M, sample_cols(deep),
+                    sample_vals(deep, poses.lowest_jac[deep, k] / PENETRATION_SD_M))
             swing = np.setdiff1d(np.arange(N_SAMPLES), target.idx)
             swing = swing[np.argsort((side_phase[k][swing] - stance_fraction) % 1.0)]
             # Required clearance: 0 over the outer quarters of the swing, a smooth bump between.
@@ -574,7 +620,7 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             sd = (ACCEL_SD_M_S2 if v < 3 else ACCEL_SD_RAD_S2) * tempo
             grad = np.zeros((N_SAMPLES, n_var))
             grad[:, v] = stride_frequency_hz**2 / sd
-            res.add(excess[:, v] / sd, sample_cols_dd(samples), sample_vals_dd(samples, grad))
+            res.add(excess[:, v] / sd, sample_cols(samples), sample_vals(samples, grad, 2))
         jac, r = res.system()
         return jac, r, contact_error
 

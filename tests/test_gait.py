@@ -106,9 +106,6 @@ def test_stance_feet_stay_on_the_belt_and_swing_feet_clear_it(family, speed):
     assert low[mid_swing].min() > 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 3 open: stance feet slip by up to 4 / 28 / 39 cm/s "
-                                       "(RMS 2 / 4 / 8) at 0.5 / 1.25 / 1.85 m/s, most near "
-                                       "toe-off")
 @pytest.mark.parametrize("speed", SPEEDS)
 def test_loaded_foot_slip_below_2_cm_s(family, speed):
     trajectory = reference_gait(SUBJECT, constant(speed, 2.5), rate_hz=400, family=family)
