@@ -45,13 +45,13 @@ from exosim.trajectory import INDEX, pelvis_angular_motion, pelvis_quaternion
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
 ITERATIONS = 12  # at most
-CONVERGED_RELATIVE = 1e-3  # stop once an accepted step lowers the cost by less than this
+CONVERGED_RELATIVE = 5e-3  # stop once an accepted step lowers the cost by less than this
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
-SLIP_SD_M_S = 0.01  # stance contact point's velocity against the belt's, m/s
+SLIP_SD_M_S = 0.005  # stance contact point's velocity against the belt's, m/s
 SLIP_BAND_M = 0.003  # contact spheres this close to the belt are held by friction too
-SLIP_HOLD_RAMP = (0.15, 0.1)  # fractions of stance over which the hold builds up and lets go
+SLIP_HOLD_RAMP = (0.15, 0.15)  # fractions of stance over which the hold builds up and lets go
 SLIP_HOLD_FLOOR = 0.05  # the hold's weight at heel strike and toe-off
 PENETRATION_SD_M = 0.001  # depth of a contact sphere below the belt (one-sided), m
 MIN_CONTACT_LOAD = 0.1  # below this load share a stance foot's contact stops loosening

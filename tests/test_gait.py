@@ -95,21 +95,42 @@ def _contact_metrics(trajectory, built):
     return slip, low
 
 
+PEOPLE = {"typical": SUBJECT, "short": Subject(1.50, 50.0, "female"),
+          "tall": Subject(1.95, 95.0, "male")}
+
+
+@pytest.fixture(scope="module")
+def contact(family):
+    """contact(person, speed): the trajectory of 2.5 s at 400 Hz, and its `_contact_metrics`."""
+    families, cache = {"typical": family}, {}
+
+    def walk(person, speed):
+        if (person, speed) not in cache:
+            subject = PEOPLE[person]
+            if person not in families:
+                families[person] = gait_family(subject, SPEEDS, GaitStyle())
+            trajectory = reference_gait(subject, constant(speed, 2.5), rate_hz=400,
+                                        family=families[person])
+            cache[person, speed] = trajectory, *_contact_metrics(
+                trajectory, build(subject, scene="none"))
+        return cache[person, speed]
+    return walk
+
+
+@pytest.mark.parametrize("person", PEOPLE)
 @pytest.mark.parametrize("speed", SPEEDS)
-def test_stance_feet_stay_on_the_belt_and_swing_feet_clear_it(family, speed):
-    trajectory = reference_gait(SUBJECT, constant(speed, 2.5), rate_hz=400, family=family)
-    built = build(SUBJECT, scene="none")
-    _, low = _contact_metrics(trajectory, built)
+def test_stance_feet_stay_on_the_belt_and_swing_feet_clear_it(contact, person, speed):
+    trajectory, _, low = contact(person, speed)
     stance, swing = trajectory.stance, ~trajectory.stance
     assert -low[stance].min() < 0.005  # penetration below 5 mm
     mid_swing = swing & (np.abs((trajectory.phase - 0.82 + 0.5) % 1.0 - 0.5) < 0.05)
     assert low[mid_swing].min() > 0.0
 
 
+@pytest.mark.parametrize("person", PEOPLE)
 @pytest.mark.parametrize("speed", SPEEDS)
-def test_loaded_foot_slip_below_2_cm_s(family, speed):
-    trajectory = reference_gait(SUBJECT, constant(speed, 2.5), rate_hz=400, family=family)
-    slip, low = _contact_metrics(trajectory, build(SUBJECT, scene="none"))
+def test_loaded_foot_slip_below_2_cm_s(contact, person, speed):
+    trajectory, slip, low = contact(person, speed)
     assert slip[trajectory.stance & (low < 0.002)].max() < 0.02
 
 
