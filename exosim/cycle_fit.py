@@ -9,10 +9,11 @@ translation and both legs that minimise, by Gauss-Newton (Levenberg-Marquardt) l
 - the stance feet's deviation from poses that roll heel -> forefoot on the belt without slipping
   (`CONTACT_SD_M`, `CONTACT_SD_RAD`), extended by a landing before heel strike and a lift-off
   after toe-off in which the foot is near the belt and moving with it;
-- the stance feet's slip: the velocity of every contact sphere's lowest point that is on or
-  within `SLIP_BAND_M` of the belt against the belt's (`SLIP_SD_M_S`; friction holds a touching
-  foot whatever its load, so this does not loosen as the position targets do), and any sphere's
-  depth below the belt (`PENETRATION_SD_M`);
+- the stance feet's slip: the velocity of each contact sphere's lowest point against the belt's
+  (`SLIP_SD_M_S`), weighted by how near the sphere is to the belt (full on it, fading to 0 at
+  `SLIP_BAND_M` above it): friction holds a touching foot whatever its load, so this does not
+  loosen as the position targets do, and a sphere lifting off is let go smoothly; and any
+  sphere's depth below the belt (`PENETRATION_SD_M`);
 - the distance of the zero-moment point (the CoP the whole-body motion needs:
   p = c - (c_z c'' - L'/m) / (g + c_z''), c the CoM, L the angular momentum about it) from the
   CoP prior under the stance foot (heel to toe through stance), which over double support moves
@@ -50,9 +51,7 @@ JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
 SLIP_SD_M_S = 0.005  # stance contact point's velocity against the belt's, m/s
-SLIP_BAND_M = 0.003  # contact spheres this close to the belt are held by friction too
-SLIP_HOLD_RAMP = (0.15, 0.15)  # fractions of stance over which the hold builds up and lets go
-SLIP_HOLD_FLOOR = 0.05  # the hold's weight at heel strike and toe-off
+SLIP_BAND_M = 0.01  # a stance sphere's grip fades (smoothstep) from the belt to this height, m
 PENETRATION_SD_M = 0.001  # depth of a contact sphere below the belt (one-sided), m
 MIN_CONTACT_LOAD = 0.1  # below this load share a stance foot's contact stops loosening
 EDGE_SD_FACTOR = 2.7  # landing and lift-off targets are softer
@@ -278,18 +277,6 @@ def foot_targets(body: _Body, side: int, pos: np.ndarray, mat: np.ndarray,
     toe = origin + np.einsum("nij,j->ni", rot, body.sole[side][1])
     cop = (heel + along[:, None] * (toe - heel))[:, :2]
     return FootTargets(idx, in_stance, origin, rot, cop)
-
-
-def _slip_hold(n_stance: int) -> np.ndarray:
-    """(n_stance,) weight of the no-slip residual over a stance: a smoothstep from
-    `SLIP_HOLD_FLOOR` to 1 over the first `SLIP_HOLD_RAMP[0]` of the stance and back over the last
-    `SLIP_HOLD_RAMP[1]`. Friction takes hold as the foot is loaded; holding the contact point at
-    belt speed from the very sample of heel strike to that of toe-off would jerk the leg there."""
-    u = np.arange(n_stance) / n_stance
-    rise = np.clip(u / SLIP_HOLD_RAMP[0], 0, 1)
-    fall = np.clip((1 - u) / SLIP_HOLD_RAMP[1], 0, 1)
-    ramp = np.minimum(rise, fall)
-    return np.maximum(ramp * ramp * (3 - 2 * ramp), SLIP_HOLD_FLOOR)
 
 
 def _reference_feet(body: _Body, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -537,11 +524,12 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
             # No slip: every sphere on or near the belt moves with it (friction holds it however
             # light the load), and none sinks into it.
             rows = i[target.in_stance]
-            hold_sd = SLIP_SD_M_S / _slip_hold(len(rows))
             for c in range(len(_CONTACT_SPHERES)):
-                height = poses.heights[rows, k, c]
-                on = (height <= poses.lowest[rows, k]) | (height < SLIP_BAND_M)
-                held, sd_held = np.repeat(rows[on], 2), np.repeat(hold_sd[on], 2)
+                near = np.clip(1 - poses.heights[rows, k, c] / SLIP_BAND_M, 0, 1)
+                weight = near * near * (3 - 2 * near)
+                on = weight > 0
+                held = np.repeat(rows[on], 2)
+                sd_held = np.repeat(SLIP_SD_M_S / weight[on], 2)
                 slip = (poses.contact_vel[rows[on], k, c] - [-speed_m_s, 0.0]).ravel()
                 gradient = poses.contact_vel_jac[rows[on], k, c].reshape(-1, n_var)
                 res.add(slip / sd_held, sample_cols(held),
