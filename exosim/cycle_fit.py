@@ -46,7 +46,7 @@ from exosim.trajectory import INDEX, pelvis_angular_motion, pelvis_quaternion
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
 ITERATIONS = 12  # at most
-CONVERGED_RELATIVE = 5e-3  # stop once an accepted step lowers the cost by less than this
+CONVERGED_RELATIVE = 1e-2  # stop once an accepted step lowers the cost by less than this
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
 CONTACT_SD_RAD = np.deg2rad(0.55)
@@ -55,9 +55,9 @@ SLIP_BAND_M = 0.01  # a stance sphere's grip fades (smoothstep) from the belt to
 PENETRATION_SD_M = 0.001  # depth of a contact sphere below the belt (one-sided), m
 MIN_CONTACT_LOAD = 0.1  # below this load share a stance foot's contact stops loosening
 EDGE_SD_FACTOR = 2.7  # landing and lift-off targets are softer
-ZMP_SD_M = 0.02
+ZMP_SD_M = 0.01
 REFERENCE_STRIDE_FREQUENCY_HZ = 0.93  # the acceleration spreads below hold at this frequency
-COM_ACCEL_SD_M_S2 = 1.15  # whole-body CoM acceleration, m/s²
+COM_ACCEL_SD_M_S2 = 0.8  # whole-body CoM acceleration, m/s²
 ACCEL_SD_M_S2 = 3.2  # pelvis translational acceleration, m/s²
 ACCEL_SD_RAD_S2 = 10.0  # joint acceleration beyond the reference's, rad/s²
 SWING_CLEARANCE_M = 0.012
@@ -89,7 +89,7 @@ class _Body:
         root = m.joint("root").dofadr[0]
         self.dofs = np.array([root, root + 1, root + 2] + [m.joint(n).dofadr[0]
                                                            for n in _VARIABLES[3:]])
-        self.jacp, self.jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        self.jacp = np.zeros((3, m.nv))
         self.mass = float(m.body_subtreemass[self.pelvis])
 
     def set(self, q: np.ndarray, quaternion: np.ndarray | None = None) -> None:
@@ -107,42 +107,39 @@ class _Body:
         their rates `qd`, the pelvis body-frame angular velocity `omega` (N, 3) and the pelvis
         `quaternions` (N, 4)."""
         n, m, d = len(q), self.model, self.data
-        out = _Poses(com=np.empty((n, 3)), com_jac=np.empty((n, 3, len(self.dofs))),
-                     momentum=np.empty((n, 3)), foot_pos=np.empty((n, 2, 3)),
-                     foot_mat=np.empty((n, 2, 3, 3)),
-                     foot_jac=np.empty((n, 2, 6, len(self.dofs))),
-                     lowest=np.empty((n, 2)), lowest_jac=np.empty((n, 2, len(self.dofs))),
-                     heights=np.empty((n, 2, len(_CONTACT_SPHERES))),
-                     contact_vel=np.empty((n, 2, len(_CONTACT_SPHERES), 2)),
-                     contact_vel_jac=np.empty((n, 2, len(_CONTACT_SPHERES), 2,
-                                               len(self.dofs))))
-        jacp, jacr = self.jacp, self.jacr
+        com, com_jac = np.empty((n, 3)), np.empty((n, 3, len(self.dofs)))
+        momentum, foot_pos, foot_mat = np.empty((n, 3)), np.empty((n, 2, 3)), np.empty((n, 2, 9))
+        foot_jac = np.empty((n, 2, 6, m.nv))  # translational and rotational, all dofs
+        centres = np.empty((n, 2, len(_CONTACT_SPHERES), 3))
+        qvel = np.concatenate([qd[:, :3], omega, qd[:, 6:]], 1)
+        jacp = self.jacp
         for i in range(n):
             self.set(q[i], quaternions[i])
-            d.qvel[:3], d.qvel[3:6], d.qvel[6:] = qd[i, :3], omega[i], qd[i, 6:]
-            out.com[i] = d.subtree_com[self.pelvis]
+            d.qvel[:] = qvel[i]
+            com[i] = d.subtree_com[self.pelvis]
             mujoco.mj_jacSubtreeCom(m, d, jacp, self.pelvis)
-            out.com_jac[i] = jacp[:, self.dofs]
-            out.foot_pos[i] = d.xpos[self.foot]
-            out.foot_mat[i] = d.xmat[self.foot].reshape(2, 3, 3)
+            com_jac[i] = jacp[:, self.dofs]
+            foot_pos[i] = d.xpos[self.foot]
+            foot_mat[i] = d.xmat[self.foot]
             for k in range(2):
-                mujoco.mj_jacBody(m, d, jacp, jacr, self.foot[k])
-                out.foot_jac[i, k, :3] = jacp[:, self.dofs]
-                out.foot_jac[i, k, 3:] = jacr[:, self.dofs]
-                heights = d.geom_xpos[self.spheres[k], 2] - self.radii
-                low = int(np.argmin(heights))
-                out.heights[i, k] = heights
-                for c, geom in enumerate(self.spheres[k]):
-                    bottom = d.geom_xpos[geom] - [0.0, 0.0, self.radii[c]]
-                    mujoco.mj_jac(m, d, jacp, None, bottom, self.foot[k])
-                    if c == low:
-                        out.lowest[i, k], out.lowest_jac[i, k] = heights[c], jacp[2, self.dofs]
-                    out.contact_vel[i, k, c] = jacp[:2] @ d.qvel
-                    out.contact_vel_jac[i, k, c] = jacp[:2, self.dofs]
+                mujoco.mj_jacBody(m, d, foot_jac[i, k, :3], foot_jac[i, k, 3:], self.foot[k])
+                centres[i, k] = d.geom_xpos[self.spheres[k]]
             mujoco.mj_comVel(m, d)
             mujoco.mj_subtreeVel(m, d)
-            out.momentum[i] = d.subtree_angmom[self.pelvis]
-        return out
+            momentum[i] = d.subtree_angmom[self.pelvis]
+        # Each sphere's lowest point moves with the foot: J = J_v - [r]x J_w, r from the origin.
+        heights = centres[..., 2] - self.radii
+        r = centres - foot_pos[:, :, None] - self.radii[:, None] * [0.0, 0.0, 1.0]
+        rotational = foot_jac[:, :, None, 3:]
+        point_jac = foot_jac[:, :, None, :3] - np.cross(r[..., None], rotational, axis=-2)
+        low = np.argmin(heights, -1)[..., None]
+        lowest_jac = np.take_along_axis(point_jac[..., 2, :], low[..., None], 2)[:, :, 0]
+        return _Poses(com=com, com_jac=com_jac, momentum=momentum, foot_pos=foot_pos,
+                      foot_mat=foot_mat.reshape(n, 2, 3, 3), foot_jac=foot_jac[..., self.dofs],
+                      lowest=np.take_along_axis(heights, low, 2)[..., 0],
+                      lowest_jac=lowest_jac[..., self.dofs], heights=heights,
+                      contact_vel=np.einsum("nkcjv,nv->nkcj", point_jac[..., :2, :], qvel),
+                      contact_vel_jac=point_jac[..., :2, self.dofs])
 
 
 @dataclass(frozen=True, eq=False)
