@@ -153,8 +153,9 @@ class _Poses:
         foot_jac: (N, 2, 6, V) the feet's translational and rotational Jacobians.
         lowest: (N, 2) height of each foot's lowest contact sphere above the belt, m;
             lowest_jac: (N, 2, V) its gradient.
-        contact_vel: (N, 2, 2) horizontal velocity of the lowest point of that sphere, m/s;
-            contact_vel_jac: (N, 2, 2, V) its gradient in the fitted variables' rates.
+        heights: (N, 2, C) height of every contact sphere (C of them) above the belt, m.
+        contact_vel: (N, 2, C, 2) horizontal velocity of each sphere's lowest point, m/s;
+            contact_vel_jac: (N, 2, C, 2, V) its gradient in the fitted variables' rates.
     """
 
     com: np.ndarray
