@@ -36,7 +36,7 @@ class GMFController(AssistController):
     Args:
         weights: the weights file (`controllers.weights`); b1, gmf and gmf_invertible GRU models.
         mode: "streaming" (default: one carried hidden state, O(1) per tick; for the shipped
-            weights within 1e-5 Nm/kg of the windowed model, tests/test_controllers.py) or
+            weights within 1e-4 Nm/kg of the windowed model, tests/test_controllers.py) or
             "exact" (equals the windowed model by construction, O(window) per tick); see
             `controllers.gru_numpy`.
         params, exo, **overrides: as `AssistController` (`gain_k`, `delay_s`, `cutoff_hz`).

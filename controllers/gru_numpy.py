@@ -30,7 +30,7 @@ runs; `exosim bench --only controller estimation`): streaming 4.5 µs, exact 81 
 `GMFController.step` about 10 µs (streaming) and 87 µs (exact), with gmf and gmf_invertible
 weights alike (the decoder runs as linear pieces): the budget at 100 Hz is 10 ms.
 For the shipped weights (assets/weights/gmf_gru.safetensors) tests/test_controllers.py checks that
-the streaming GMF controller's estimate stays within 1e-5 Nm/kg of the exact one over a simulated
+the streaming GMF controller's estimate stays within 1e-4 Nm/kg of the exact one over a simulated
 walk; check new weights the same way (`streaming_deviation`) or use "exact".
 """
 

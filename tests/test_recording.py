@@ -174,9 +174,10 @@ def test_grf_arrows_average_one_body_weight(run, built, recording):
     # Whole strides only: the body's mean vertical acceleration over a stride is zero.
     strikes = np.flatnonzero(np.diff(result.phase[:, 0]) < -0.5) + 1
     assert len(strikes) >= 2
-    mean = vertical[strikes[0]:strikes[-1]].mean()  # in the subject's weights; the exo is worn
-    assert mean == pytest.approx(built.person_mass_kg() / run[0].config.subject.mass_kg, abs=0.02)
-    assert vertical.max() == pytest.approx(1.2, abs=0.15)  # the first peak, 1.0-1.3 BW
+    worn = built.person_mass_kg() / run[0].config.subject.mass_kg  # the exo's weight is carried
+    mean = vertical[strikes[0]:strikes[-1]].mean()  # in the subject's weights
+    assert mean == pytest.approx(worn, abs=0.02)
+    assert vertical.max() / worn == pytest.approx(1.2, abs=0.15)  # the first peak, 1.0-1.3 BW
 
 
 def test_hip_power_integrates_to_the_work_done_along_the_hip_angle(run):
