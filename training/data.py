@@ -38,7 +38,8 @@ Folder layout (format version `FORMAT_VERSION`):
   killed generation resumes with the subjects already done.
 
 `generate` does nothing when the folder already holds a valid dataset of the same config hash.
-Changing the simulation code (gait, dynamics) does not change the hash: delete the folder then.
+The hash covers the code that makes the labels (`source_sha256`): after a change to the gait or
+the inverse dynamics a new dataset is made beside the old one, which can then be deleted.
 """
 
 from __future__ import annotations
