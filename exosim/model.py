@@ -21,11 +21,18 @@ ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets" / "mjcf"
 SCENES = {"treadmill": "treadmill.xml", "none": "humanoid.xml"}
 EXO_FILE = "hip_exo.xml"
 
+G = 9.81
+"""Standard gravity, m/s²: MuJoCo's default `opt.gravity` and every body weight (BW = m G)."""
 SIDES = ("l", "r")
+"""Leg sides, in the order of every (2,) left / right array."""
 LUMBAR_JOINTS = ("lumbar_extension", "lumbar_bending", "lumbar_rotation")
 LEG_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
               "ankle_dorsiflexion", "subtalar_inversion")
 HINGE_JOINTS = LUMBAR_JOINTS + tuple(f"{j}_{s}" for s in SIDES for j in LEG_JOINTS)
+HIP_FLEXION_JOINTS = tuple(f"hip_flexion_{s}" for s in SIDES)
+"""The joints the exo's motors drive and its encoders read (left, right)."""
+HIP_COLUMNS = tuple(HINGE_JOINTS.index(j) for j in HIP_FLEXION_JOINTS)
+"""Columns of the hip flexion joints in arrays over `HINGE_JOINTS`."""
 SEGMENTS = ("pelvis", "torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
 FOOT_CONTACTS = ("heel", "mtp_medial", "mtp_lateral")
 
