@@ -44,8 +44,8 @@ import scipy.sparse
 import scipy.spatial.transform
 
 from exosim import bspline
-from exosim.dynamics import G
-from exosim.model import FOOT_CONTACTS, LEG_JOINTS, SIDES, HumanoidModel
+from exosim.model import FOOT_CONTACTS, LEG_JOINTS, SIDES, G, HumanoidModel
+from exosim.smooth import smoothstep
 from exosim.trajectory import INDEX, pelvis_angular_motion, pelvis_quaternion
 
 N_KNOTS = 80  # B-spline knots per cycle
@@ -370,7 +370,7 @@ def _transfer(side_phase: np.ndarray, stance: np.ndarray) -> np.ndarray:
     for k, rising in ((0, False), (1, True)):
         rows = both & (side_phase[k] < 0.5)  # after this side's heel strike
         u = np.clip(side_phase[k][rows] / duration, 0, 1)
-        smooth = u**3 * (10 - 15 * u + 6 * u**2)
+        smooth = smoothstep(u)
         share[rows] = smooth if rising else 1 - smooth
     return share
 

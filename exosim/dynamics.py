@@ -37,10 +37,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, HumanoidModel
+from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, G, HumanoidModel
+from exosim.smooth import smoothstep
 from exosim.trajectory import PELVIS_ROTATION, Trajectory, pelvis_matrix
 
-G = 9.81
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
 # Spread allowed for the free moment, Nm/kg: about what a lateral CoP shift gives against the
 # fore-aft force, so that over double support the vertical moment falls on the free moments
@@ -233,7 +233,7 @@ def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_
     lead[cut] = np.argmax(stance[stop[cut]], axis=1)
     lead = lead[run]
     standing = (length / rate_hz > STANDING_AFTER_S)[run]
-    rise = u**3 * (10 - 15 * u + 6 * u**2)
+    rise = smoothstep(u)
     walking, still = sample[~standing], sample[standing]
     shares[walking, lead[~standing]] = rise[~standing]
     shares[walking, 1 - lead[~standing]] = 1 - rise[~standing]

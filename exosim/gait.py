@@ -27,6 +27,7 @@ from scipy.interpolate import CubicSpline
 from exosim import bspline, cycle_fit, fourier, reference
 from exosim.model import HumanoidModel, build
 from exosim.protocols import SpeedProfile
+from exosim.smooth import smoothstep, smoothstep_curvature, smoothstep_slope
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES, INDEX, Trajectory
 
@@ -296,13 +297,6 @@ def _family_speed(speed: np.ndarray, dspeed: np.ndarray, ddspeed: np.ndarray, sl
     return v, dv, ddv
 
 
-def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quintic smoothstep of u clipped to [0, 1] and its first two derivatives in u."""
-    u = np.clip(u, 0.0, 1.0)
-    return (u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2,
-            60 * u * (1 - u) * (1 - 2 * u))
-
-
 def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 100.0,
                    style: GaitStyle | None = None, family: GaitFamily | None = None,
                    ) -> Trajectory:
@@ -350,8 +344,9 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
         ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]
                    + w[:, k, None] * (d2 * frequency[:, None] ** 2 + d1 * dfrequency[:, None]))
     # Fade to standing below the slowest cycle.
-    a, da, dda = _smoothstep(belt / slowest)
-    da, dda = da / slowest, dda / slowest**2
+    fade = np.clip(belt / slowest, 0.0, 1.0)
+    a = smoothstep(fade)
+    da, dda = smoothstep_slope(fade) / slowest, smoothstep_curvature(fade) / slowest**2
     a_t, a_tt = da * dbelt, dda * dbelt**2 + da * ddbelt
     offset = walk - family.standing
     q = family.standing + a[:, None] * offset

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exosim.smooth import smoothstep_curvature, smoothstep_integral, smoothstep_slope
+
 SPEED_RANGE_M_S = (0.5, 1.85)
 DEFAULT_RAMP_S = 3.0
 PROTOCOLS = ("constant", "study", "start-stop")
@@ -43,23 +45,12 @@ _MAKE_PROTOCOL_DEFAULTS = {"speed_m_s": 1.25, "duration_s": 10.0}
 
 
 def _smoothstep(s: np.ndarray) -> np.ndarray:
-    """Quintic S(s) = 6s^5 - 15s^4 + 10s^3, rising 0 -> 1 on s in [0, 1]."""
+    """`exosim.smooth.smoothstep` in Horner form, s^3 (10 + s (-15 + 6s)).
+
+    Kept because belt speeds made with it are in the training labels: the expanded form rounds
+    differently (1e-15 m/s), which moves the start-stop protocol's moments by up to 7e-6 Nm.
+    """
     return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
-
-
-def _smoothstep_d1(s: np.ndarray) -> np.ndarray:
-    """dS/ds = 30 s^2 (1 - s)^2; peak 1.875 at s = 0.5."""
-    return 30.0 * s**2 * (1.0 - s) ** 2
-
-
-def _smoothstep_d2(s: np.ndarray) -> np.ndarray:
-    """d2S/ds2 = 60 s (1 - s) (1 - 2s)."""
-    return 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
-
-
-def _smoothstep_integral(s: np.ndarray) -> np.ndarray:
-    """Integral of S from 0 to s = s^6 - 3s^5 + 2.5s^4; 0.5 at s = 1."""
-    return s**4 * (2.5 + s * (-3.0 + s))
 
 
 def _check_positive(where: str, field: str, value: float) -> None:
@@ -140,7 +131,7 @@ class SpeedProfile:
     def _travel(self, target, step, elapsed) -> np.ndarray:
         """Belt travel since the start of a segment, m: the exact integral of its speed."""
         s = np.clip(elapsed / self.ramp_s, 0.0, 1.0)
-        return (target - step) * elapsed + step * (self.ramp_s * _smoothstep_integral(s)
+        return (target - step) * elapsed + step * (self.ramp_s * smoothstep_integral(s)
                                                    + elapsed - self.ramp_s * s)
 
     def _locate(self, time_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,12 +155,12 @@ class SpeedProfile:
     def acceleration(self, time_s) -> np.ndarray:
         """Belt acceleration, m/s^2, same shape as `time_s` (s)."""
         k, _, s = self._locate(time_s)
-        return self._steps()[k] * _smoothstep_d1(s) / self.ramp_s
+        return self._steps()[k] * smoothstep_slope(s) / self.ramp_s
 
     def jerk(self, time_s) -> np.ndarray:
         """Belt jerk, m/s^3, same shape as `time_s` (s)."""
         k, _, s = self._locate(time_s)
-        return self._steps()[k] * _smoothstep_d2(s) / self.ramp_s**2
+        return self._steps()[k] * smoothstep_curvature(s) / self.ramp_s**2
 
     def distance(self, time_s) -> np.ndarray:
         """Belt travel since t = 0, m, same shape as `time_s` (s)."""

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from exosim.dynamics import G, inverse_dynamics
+from exosim.dynamics import inverse_dynamics
 from exosim.gait import GaitStyle, gait_family, reference_gait
-from exosim.model import HINGE_JOINTS, SIDES, build
+from exosim.model import HINGE_JOINTS, SIDES, G, build
 from exosim.protocols import constant
 from exosim.strides import normalise, stride_windows
 from exosim.subject import Subject

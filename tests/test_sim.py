@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 
 from exosim.cli import main
-from exosim.dynamics import G
 from exosim.exo import ExoSpec
 from exosim.gait import gait_family
-from exosim.model import SIDES
+from exosim.model import SIDES, G
 from exosim.sim import METRIC_KEYS, SimConfig, Simulation, build_controller, simulate
 from exosim.subject import DEFAULT_SUBJECT
 
