@@ -35,6 +35,7 @@ Pelvis rotations and lumbar angles stay the normative curves.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -51,6 +52,7 @@ from exosim.trajectory import INDEX, pelvis_angular_motion, pelvis_quaternion
 N_KNOTS = 80  # B-spline knots per cycle
 N_SAMPLES = 160  # phase samples at which the residuals are evaluated
 ITERATIONS = 12  # at most
+HIP_GAIN_ITERATIONS = 3  # fixed-point steps of `hip_gain`
 CONVERGED_RELATIVE = 1e-2  # stop once an accepted step lowers the cost by less than this
 JOINT_SD_RAD = np.deg2rad(4.8)
 CONTACT_SD_M = 0.0012
@@ -313,6 +315,62 @@ def _reference_feet(body: _Body, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return pos, mat
 
 
+def _side_phases() -> np.ndarray:
+    """(2, N_SAMPLES) each leg's phase at the samples (left-leg phases i / N_SAMPLES), cycles."""
+    phase = np.arange(N_SAMPLES) / N_SAMPLES
+    return np.stack([phase, (phase + 0.5) % 1.0])
+
+
+def _reference_targets(body: _Body, reference: np.ndarray, stance_fraction: float,
+                       belt_step_m: float) -> tuple[np.ndarray, list[FootTargets]]:
+    """The feet of `reference` (N_SAMPLES, len(COORDINATES)) with the pelvis at the origin,
+    (N_SAMPLES, 2, 3) m, and each foot's rolling targets over its stance (`foot_targets`)."""
+    q = reference.copy()
+    q[:, :3] = 0.0
+    pos, mat = _reference_feet(body, q)
+    targets = []
+    for k, side in enumerate(_side_phases()):
+        idx = np.flatnonzero(side < stance_fraction)
+        idx = np.roll(idx, -int(np.argmin(side[idx])))
+        targets.append(foot_targets(body, k, pos[:, k], mat[:, k], idx, belt_step_m))
+    return pos, targets
+
+
+def _sweep_ratio(body: _Body, reference: np.ndarray, stance_fraction: float,
+                 belt_step_m: float) -> float:
+    """Backward travel of the reference feet under the pelvis, from heel strike to the other
+    foot's heel strike (while the pelvis rides on this foot), over that of rolling targets."""
+    pos, targets = _reference_targets(body, reference, stance_fraction, belt_step_m)
+    ratios = []
+    for k, (side, target) in enumerate(zip(_side_phases(), targets, strict=True)):
+        idx = target.idx[target.in_stance]
+        half = np.flatnonzero(side[idx] <= 0.5)[-1]
+        origin = target.origin[target.in_stance]
+        ratios.append((pos[idx[0], k, 0] - pos[idx[half], k, 0])
+                      / (origin[0, 0] - origin[half, 0]))
+    return float(np.mean(ratios))
+
+
+def hip_gain(built: HumanoidModel, reference: Callable[[float], np.ndarray],
+             stance_fraction: float, stride_frequency_hz: float, speed_m_s: float) -> float:
+    """The scale of the hip flexion excursion at which each stance foot's backward sweep under
+    the pelvis, from its heel strike to the other foot's, matches the belt's travel
+    (`HIP_GAIN_ITERATIONS` fixed-point steps from 1).
+
+    Args:
+        reference: the reference coordinates (N_SAMPLES, len(COORDINATES)) at left-leg phases
+            i / N_SAMPLES with a given hip gain (pelvis translation ignored).
+        stance_fraction: fraction of the cycle each foot is on the belt.
+        stride_frequency_hz: strides per second, Hz; speed_m_s: belt speed, m/s.
+    """
+    body = _Body(built)
+    belt_step = speed_m_s / stride_frequency_hz / N_SAMPLES
+    gain = 1.0
+    for _ in range(HIP_GAIN_ITERATIONS):
+        gain /= _sweep_ratio(body, reference(gain), stance_fraction, belt_step)
+    return gain
+
+
 @dataclass(frozen=True, eq=False)
 class CycleFit:
     """Result of `fit_cycle`.
@@ -446,18 +504,11 @@ def fit_cycle(built: HumanoidModel, reference: np.ndarray, reference_acc: np.nda
     speed, gives the first guess (its correction added to this reference)."""
     body = _Body(built)
     phase = np.arange(N_SAMPLES) / N_SAMPLES
-    side_phase = np.stack([phase, (phase + 0.5) % 1.0])
+    side_phase = _side_phases()
     belt_step = speed_m_s / stride_frequency_hz / N_SAMPLES
     h = 1.0 / (stride_frequency_hz * N_SAMPLES)  # s between samples
     stance = side_phase.T < stance_fraction  # (N, 2)
-    start = reference.copy()
-    start[:, :3] = 0.0
-    pos, mat = _reference_feet(body, start)
-    targets = []
-    for k in range(2):
-        idx = np.flatnonzero(stance[:, k])
-        idx = np.roll(idx, -int(np.argmin(side_phase[k][idx])))
-        targets.append(foot_targets(body, k, pos[:, k], mat[:, k], idx, belt_step))
+    pos, targets = _reference_targets(body, reference, stance_fraction, belt_step)
 
     transfer = _transfer(side_phase, stance)
     # Accelerations scale with the square of the stride frequency: so do their spreads.

@@ -5,7 +5,8 @@ One gait cycle per (subject, speed) is synthesised by `synthesize_cycle`:
    at the subject's dimensionless speed v* = v / sqrt(g L), L = the model's hip height, with the
    subject's seeded `GaitStyle`. The right leg is the left half a cycle later.
 2. The hip flexion excursion is scaled (a few per cent) so that the stance foot's backward sweep
-   under the pelvis, from its heel strike to the other foot's, matches the belt's travel.
+   under the pelvis, from its heel strike to the other foot's, matches the belt's travel
+   (`exosim.cycle_fit.hip_gain`).
 3. `exosim.cycle_fit.fit_cycle` fits the pelvis translation and the leg joints (periodic cubic
    B-splines over the phase) by least squares: close to the normative curves, each stance foot
    rolling heel -> forefoot on the belt without slipping (moving backward at the belt speed, its
@@ -35,7 +36,6 @@ K_CYCLE = reference.N_HARMONICS
 SPEED_GRID_M_S = (0.5, 0.725, 0.95, 1.175, 1.4, 1.625, 1.85)  # cycles of long protocols
 MAX_EXACT_SPEEDS = 3  # protocols with up to this many walking speeds get exact cycles
 FAMILY_SPEED_JOIN_M_S = 0.15  # the family's speed leaves its slowest cycle smoothly over this
-HIP_GAIN_ITERATIONS = 3
 _CURVE_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
                  "ankle_dorsiflexion")  # leg joints with normative curves
 
@@ -152,28 +152,6 @@ def reference_coefficients(style: GaitStyle, speed_star: float, hip_gain: float 
     return out
 
 
-def _sweep_ratio(body, reference: np.ndarray, stance_fraction: float, belt_step_m: float,
-                 ) -> float:
-    """Backward travel of the reference feet under the pelvis, from heel strike to the other
-    foot's heel strike (while the pelvis rides on this foot), over that of rolling targets."""
-    q = reference.copy()
-    q[:, :3] = 0.0
-    pos, mat = cycle_fit._reference_feet(body, q)
-    n = len(q)
-    phase = np.arange(n) / n
-    ratios = []
-    for k in range(2):
-        side = (phase + 0.5 * k) % 1.0
-        idx = np.flatnonzero(side < stance_fraction)
-        idx = np.roll(idx, -int(np.argmin(side[idx])))
-        target = cycle_fit.foot_targets(body, k, pos[:, k], mat[:, k], idx, belt_step_m)
-        half = np.flatnonzero(side[idx] <= 0.5)[-1]
-        origin = target.origin[target.in_stance]
-        ratios.append((pos[idx[0], k, 0] - pos[idx[half], k, 0])
-                      / (origin[0, 0] - origin[half, 0]))
-    return float(np.mean(ratios))
-
-
 def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
                      start_from: GaitCycle | None = None) -> GaitCycle:
     """The steady gait cycle of `built.subject` at `speed_m_s` with `style` (see module doc);
@@ -184,12 +162,9 @@ def synthesize_cycle(built: HumanoidModel, speed_m_s: float, style: GaitStyle,
     frequency = timing.stride_frequency_hz(leg_length) * style.cadence_scale
     stance = timing.stance_fraction
     phase = np.arange(cycle_fit.N_SAMPLES) / cycle_fit.N_SAMPLES
-    belt_step = speed_m_s / frequency / cycle_fit.N_SAMPLES
-    body = cycle_fit._Body(built)
-    gain = 1.0
-    for _ in range(HIP_GAIN_ITERATIONS):
-        curves = fourier.evaluate(reference_coefficients(style, speed_star, gain), phase)
-        gain /= _sweep_ratio(body, curves, stance, belt_step)
+    gain = cycle_fit.hip_gain(
+        built, lambda g: fourier.evaluate(reference_coefficients(style, speed_star, g), phase),
+        stance, frequency, speed_m_s)
     coefficients = reference_coefficients(style, speed_star, gain)
     fit = cycle_fit.fit_cycle(built, fourier.evaluate(coefficients, phase),
                               fourier.evaluate(coefficients, phase, 2), stance, frequency,
