@@ -6,8 +6,8 @@ import resource
 import tempfile
 import time
 
-from exosim.executors import Executor, LocalExecutor, RayExecutor
-from exosim.sweep import SweepConfig, run_sweep
+from exosim.runs.executors import Executor, LocalExecutor, RayExecutor
+from exosim.runs.sweep import SweepConfig, run_sweep
 
 _QUICK_SPEED_STRIDE = 7
 """--quick runs every 7th speed of the default sweep (4 of 28) and scales its time to all 28."""
@@ -19,7 +19,7 @@ def _timed(config: SweepConfig, executor: Executor) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
-        run_sweep(config, folder, executor, report=False, progress=False)
+        run_sweep(config, folder, executor, progress=False)
         wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)

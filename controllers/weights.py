@@ -37,7 +37,7 @@ import numpy as np
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import save
 
-from exosim.io import write_bytes_atomic
+from exosim.files import write_bytes_atomic
 
 FORMAT_VERSION = 1
 HEADER_KEY = "exosim"

@@ -1,9 +1,5 @@
-"""exosim: a MuJoCo testbed for hip-exoskeleton control with learned joint-moment estimation."""
+"""exosim: a MuJoCo testbed for hip-exoskeleton control with learned joint-moment estimation.
 
-import gymnasium
-
-gymnasium.register(id="exosim/HipExo-v0", entry_point="exosim.envs.hip_exo:HipExoEnv")
-gymnasium.register(id="exosim/HipExoRandom-v0", entry_point="exosim.envs.hip_exo:HipExoEnv",
-                   kwargs={"randomize": True})
-gymnasium.register(id="exosim/HipExoStartStop-v0", entry_point="exosim.envs.hip_exo:HipExoEnv",
-                   kwargs={"protocol": "start-stop"})
+Importing a module of exosim imports only what that module needs: the Gymnasium env ids are
+registered by `import exosim.envs` (`exosim.envs.__init__`).
+"""

@@ -1,4 +1,12 @@
-"""The `exosim` command. Each subcommand is a small function that wires the core together."""
+"""The `exosim` command. Each subcommand is a small function that wires the core together.
+
+This is the one module of `exosim` that imports `controllers` and `training` (the rest of the
+core finds controllers through the registry, `exosim.control`, and never imports training).
+Defaults come from the config dataclasses (`SimConfig`, `SweepConfig`, `SearchConfig`,
+`DEFAULT_SUBJECT`), so the help text shows what a run actually uses. Imports are at the top but
+for `training` and `bench`, which pull in torch (about 2 s): they are imported by the commands
+that need them, so that every other command starts at once.
+"""
 
 from __future__ import annotations
 
@@ -7,35 +15,71 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 from tabulate import tabulate
 
+from controllers.gmf import DEFAULT_WEIGHTS
+from controllers.midlevel import AssistanceParams
+from exosim.dynamics import inverse_dynamics
+from exosim.envs.check import check
+from exosim.exo import ExoSpec
+from exosim.files import write_csv_atomic, write_json_atomic, write_text_atomic
+from exosim.gait import reference_gait
+from exosim.gait_figure import gait_cycle_figure
+from exosim.gait_tables import gait_columns, gait_summary
+from exosim.io import read_kinematics
+from exosim.measured import trajectory_from_kinematics
+from exosim.metabolics import PROXY_JOINTS
+from exosim.model import SIDES, build, standing_summary
 from exosim.protocols import PROTOCOLS, SPEED_RANGE_M_S, SpeedProfile, make_protocol, start_stop
-from exosim.subject import SEXES, Subject
+from exosim.recording import check_path, record
+from exosim.runs import search_report, sweep_report
+from exosim.runs.executors import EXECUTORS, make_executor
+from exosim.runs.search import SPACES, SearchConfig, parse_values, run_search
+from exosim.runs.sweep import (
+    DEFAULT_SPEEDS,
+    SweepConfig,
+    parse_speeds,
+    resolve_subjects,
+    run_sweep,
+)
+from exosim.sim import CONDITIONS, SimConfig, simulate
+from exosim.sim.config import ASSIST_ON
+from exosim.subject import DEFAULT_SUBJECT, SEXES, Subject
+
+_SIM = SimConfig()
+_SWEEP_SECONDS = SweepConfig.seconds
+_SEARCH = SearchConfig
+_MID_LEVEL = AssistanceParams()
 
 
 def _add_subject_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--height", type=float, default=1.70, help="standing height, m")
-    parser.add_argument("--mass", type=float, default=67.0, help="body mass, kg")
-    parser.add_argument("--sex", choices=SEXES, default="male")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the gait style")
+    subject = DEFAULT_SUBJECT
+    parser.add_argument("--height", type=float, default=subject.height_m,
+                        help=f"standing height, m (default {subject.height_m:g})")
+    parser.add_argument("--mass", type=float, default=subject.mass_kg,
+                        help=f"body mass, kg (default {subject.mass_kg:g})")
+    parser.add_argument("--sex", choices=SEXES, default=subject.sex)
+    parser.add_argument("--seed", type=int, default=subject.seed, help="seed of the gait style")
 
 
 def _add_run_args(parser: argparse.ArgumentParser) -> None:
     """The options that pick one closed-loop run (`exosim.sim.SimConfig`)."""
-    parser.add_argument("--speed", type=float, default=1.25,
+    parser.add_argument("--speed", type=float, default=_SIM.speed_m_s,
                         help=f"belt speed, m/s, in [{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] "
-                             f"(default 1.25); the held speed of start-stop; ignored by study")
-    parser.add_argument("--seconds", type=float, default=20.0,
+                             f"(default {_SIM.speed_m_s:g}); the held speed of start-stop; "
+                             f"ignored by study")
+    parser.add_argument("--seconds", type=float, default=_SIM.seconds,
                         help="duration of the constant-speed run (and the hold of start-stop), "
-                             "s (default 20)")
-    parser.add_argument("--protocol", choices=PROTOCOLS, default="constant",
-                        help="speed protocol (default constant)")
-    parser.add_argument("--condition", choices=("no-exo", "assist-off", "assist-on"),
-                        default="assist-on",
-                        help="no-exo, assist-off (exo worn, no torque) or assist-on (default)")
+                             f"s (default {_SIM.seconds:g})")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default=_SIM.protocol,
+                        help=f"speed protocol (default {_SIM.protocol})")
+    parser.add_argument("--condition", choices=CONDITIONS, default=_SIM.condition,
+                        help=f"{', '.join(CONDITIONS)} (default {_SIM.condition}; assist-off: "
+                             f"exo worn, no torque)")
     parser.add_argument("--controller", default=None,
-                        help="assist-on controller: gmf (default, shipped weights), oracle, dof, "
-                             "phase, or any registered name")
+                        help=f"assist-on controller: {_SIM.controller} (default, shipped "
+                             f"weights), oracle, dof, phase, or any registered name")
 
 
 def _names(text: str, option: str, allowed: tuple[str, ...], refusal: str) -> tuple[str, ...]:
@@ -53,10 +97,6 @@ def _subject(args: argparse.Namespace) -> Subject:
 
 def cmd_model(args: argparse.Namespace) -> None:
     """Prints the subject model's summary; optionally writes its self-contained MJCF."""
-    from exosim.exo import ExoSpec
-    from exosim.io import write_text_atomic
-    from exosim.model import build, standing_summary
-
     subject = _subject(args)
     built = build(subject, exo=None if args.no_exo else ExoSpec())
     summary = standing_summary(built)
@@ -121,14 +161,6 @@ def cmd_gait(args: argparse.Namespace) -> None:
     """Reference gait along a protocol, its inverse dynamics: CSV, optional plot, summary."""
     protocol = _gait_protocol(args)
     subject = _subject(args)
-    # Imported after the checks, so that bad input fails at once.
-    from exosim.dynamics import inverse_dynamics
-    from exosim.gait import reference_gait
-    from exosim.io import write_csv_atomic
-    from exosim.model import build
-    from exosim.plots import gait_cycle_figure
-    from exosim.tables import PROXY_JOINTS, gait_columns, gait_summary
-
     speeds = sorted({float(v) for v in protocol.speeds_m_s if v > 0})
     listed = ", ".join(f"{v:.2f}" for v in speeds) + " m/s" if len(speeds) <= 4 else (
         f"{speeds[0]:.2f}-{speeds[-1]:.2f} m/s ({len(speeds)} speeds)")
@@ -175,14 +207,6 @@ def cmd_id(args: argparse.Namespace) -> None:
         raise ValueError(f"--out {args.out} is a folder; give a file name")
     subject = Subject(height_m=args.height, mass_kg=args.mass, sex=args.sex,
                       name=args.kinematics.stem)
-    import numpy as np
-
-    from exosim.dynamics import inverse_dynamics
-    from exosim.io import read_kinematics, write_csv_atomic
-    from exosim.model import SIDES, build
-    from exosim.recorded import trajectory_from_kinematics
-    from exosim.tables import gait_columns, gait_summary
-
     trajectory = trajectory_from_kinematics(read_kinematics(args.kinematics), subject,
                                             rate_hz=args.rate, cutoff_hz=args.cutoff)
     result = inverse_dynamics(build(subject, exo=None, scene="none"), trajectory)
@@ -218,8 +242,7 @@ def cmd_id(args: argparse.Namespace) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> None:
     """Runs the benchmark suites, prints a table and writes bench.json."""
-    from bench import SUITES
-    from exosim.io import write_json_atomic
+    from bench import SUITES  # imports torch (see the module docstring)
 
     unknown = sorted(set(args.only or ()) - set(SUITES))
     if unknown:
@@ -238,7 +261,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 def cmd_dataset(args: argparse.Namespace) -> None:
     """Generates (or reuses) the simulated GMF dataset and its t-SNE subject split."""
-    from training.data import DatasetConfig, generate
+    from training.data import DatasetConfig, generate  # imports torch
     from training.splits import embedding_figure, study_split
 
     config = DatasetConfig(n_subjects=args.subjects, n_male=round(args.subjects * 0.6),
@@ -258,7 +281,11 @@ def cmd_dataset(args: argparse.Namespace) -> None:
 
 def cmd_train(args: argparse.Namespace) -> None:
     """Runs (or resumes) one of the study's experiments: results.json, report.md, plots."""
-    from training.experiments import experiment_config, prepare_dataset, run_experiment
+    from training.experiments import (  # imports torch
+        experiment_config,
+        prepare_dataset,
+        run_experiment,
+    )
 
     config = experiment_config(args.experiment, args.repeats, args.quick, args.seed,
                                tuple(args.methods) if args.methods else None, args.device,
@@ -281,8 +308,7 @@ def cmd_estimate(args: argparse.Namespace) -> None:
     """Hip moments estimated from recorded kinematics by trained weights; RMSE when known."""
     if args.out.is_dir():
         raise ValueError(f"--out {args.out} is a folder; give a file name")
-    from exosim.io import read_kinematics
-    from training.estimate import DEFAULT_WEIGHTS, estimate, write_estimate
+    from training.estimate import estimate, write_estimate  # imports torch
 
     result = estimate(read_kinematics(args.kinematics), args.mass, args.height,
                       args.weights or DEFAULT_WEIGHTS)
@@ -302,15 +328,12 @@ _RECORD_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_s
 
 def cmd_record(args: argparse.Namespace) -> None:
     """Simulates one run and writes it as a Rerun recording (.rrd)."""
-    from exosim.recording import check_path, record
-    from exosim.sim import SimConfig, simulate
-
     check_path(args.out)
     config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
                        seconds=args.seconds, condition=args.condition,
-                       controller=args.controller or "gmf")
+                       controller=args.controller or _SIM.controller)
     print(f"simulating {config.protocol} {config.speed_m_s:g} m/s, {config.condition}"
-          + (f" ({config.controller})" if config.condition == "assist-on" else "") + " ...",
+          + (f" ({config.controller})" if config.condition == ASSIST_ON else "") + " ...",
           file=sys.stderr, flush=True)
     result = simulate(config, progress=True)
     path = record(result, args.out)
@@ -330,9 +353,8 @@ gmf and oracle, `controllers.dof.DelayedOutputFeedback` for dof)."""
 
 
 def _simulate_params(args: argparse.Namespace, controller: str) -> tuple[tuple[str, float], ...]:
-    """Controller parameters from --k, --delta and --kappa, checked against the controller."""
-    from exosim.assistance import SPACES  # the parameters each controller's search takes
-
+    """Controller parameters from --k, --delta and --kappa, checked against the controller
+    (the parameters each controller's search takes, `SPACES`)."""
     takes = (SPACES[controller].gain_param, "delay_s") if controller in SPACES else ()
     given = {name: getattr(args, option[2:]) for name, option in _SIMULATE_OPTIONS.items()}
     for name, value in given.items():
@@ -344,19 +366,14 @@ def _simulate_params(args: argparse.Namespace, controller: str) -> tuple[tuple[s
 
 def cmd_simulate(args: argparse.Namespace) -> None:
     """One closed-loop treadmill run: prints the per-run results, writes JSON (and CSV)."""
-    from exosim.io import write_csv_atomic, write_json_atomic
-    from exosim.sim import SimConfig, simulate
-
     for path in (args.out, args.csv):
         if path is not None and path.is_dir():
             raise ValueError(f"{path} is a folder; give a file name")
-    if args.condition != "assist-on" and args.controller is not None:
+    if args.condition != ASSIST_ON and args.controller is not None:
         print(f"exosim simulate: warning: --controller is ignored by --condition "
               f"{args.condition}", file=sys.stderr)
-    controller = args.controller or "gmf"
-    if args.condition == "assist-on" and controller == "gmf":
-        from controllers.gmf import DEFAULT_WEIGHTS
-
+    controller = args.controller or _SIM.controller
+    if args.condition == ASSIST_ON and controller == "gmf":
         if not DEFAULT_WEIGHTS.is_file():
             raise ValueError(f"no trained GMF weights at {DEFAULT_WEIGHTS}; train and export "
                              f"them first, or use --controller oracle")
@@ -370,7 +387,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     write_json_atomic(args.out, summary)
     if args.csv is not None:
         write_csv_atomic(args.csv, result.columns(), float_format="%.9g")
-    label = args.condition + (f" ({controller})" if args.condition == "assist-on" else "")
+    label = args.condition + (f" ({controller})" if args.condition == ASSIST_ON else "")
     shown = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
              "total_positive_work_j_per_kg_per_stride", "total_margaria_w_per_kg",
              "peak_assist_stance_nm", "peak_assist_swing_nm",
@@ -390,16 +407,11 @@ def cmd_simulate(args: argparse.Namespace) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> None:
     """Subject × speed × condition cells on a local pool or Ray: results, summary, plots."""
-    from exosim.executors import make_executor
-    from exosim.sim import CONDITIONS
-    from exosim.sweep import SweepConfig, parse_speeds, resolve_subjects, run_sweep
-    from exosim.sweep_report import COMPARISON_NAMES, STUDY_CHANGES_PCT, SUMMARY_FILE, sweep_arrays
-
     conditions = _names(args.conditions, "--conditions", CONDITIONS, "not in")
     config = SweepConfig(subjects=resolve_subjects(args.subjects),
                          speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
                          controller=args.controller,
-                         **({} if args.seconds is None else {"seconds": args.seconds}))
+                         seconds=args.seconds)
     if args.address is not None and args.workers is not None:
         print("exosim sweep: warning: --workers is ignored with --address (the cluster's CPUs "
               "run the tasks)", file=sys.stderr)
@@ -410,8 +422,10 @@ def cmd_sweep(args: argparse.Namespace) -> None:
           flush=True)
     record = (args.record == "all") if args.record in (None, "all") else parse_speeds(args.record)
     outcome = run_sweep(config, args.out, executor, record=record)
-    rows = [(COMPARISON_NAMES[pair], f"{change:+.1f} %", f"{STUDY_CHANGES_PCT[pair]:+.1f} %")
-            for pair, change in sweep_arrays(outcome).overall_changes_pct().items()
+    sweep_report.write_report(outcome)
+    rows = [(sweep_report.COMPARISON_NAMES[pair], f"{change:+.1f} %",
+             f"{sweep_report.STUDY_CHANGES_PCT[pair]:+.1f} %")
+            for pair, change in sweep_report.sweep_arrays(outcome).overall_changes_pct().items()
             if set(pair) <= set(conditions)]
     statuses = [r.status for r in outcome.results.values()]
     print(tabulate(rows, headers=("metabolic proxy change", "exosim", "study (people)"),
@@ -419,24 +433,19 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     print(f"{outcome.ran} cell(s) run, {outcome.skipped} already done "
           f"({statuses.count('ok')} ok, {len(statuses) - statuses.count('ok')} not ok) in "
           f"{outcome.wall_s:.1f} s; wrote {args.out / 'results.csv'}, results.parquet, "
-          f"{SUMMARY_FILE} and plots")
+          f"{sweep_report.SUMMARY_FILE} and plots")
 
 
-_TUNE_GRIDS = {"k_values": "--k", "delta_values_s": "--delta", "kappa_values_nm": "--kappa",
-               "delta_t_values_s": "--delay"}
-"""`exosim.assistance.SearchConfig` grid field -> `exosim tune` option."""
+_SEARCH_GRIDS = {"k_values": "--k", "delta_values_s": "--delta", "kappa_values_nm": "--kappa",
+                 "delta_t_values_s": "--delay"}
+"""`exosim.runs.search.SearchConfig` grid field -> `exosim search` option."""
 
 
-def cmd_tune(args: argparse.Namespace) -> None:
+def cmd_search(args: argparse.Namespace) -> None:
     """Assistance search: per speed, the (gain, delay) with the largest proxy reduction."""
-    from exosim.assistance import SPACES, SearchConfig, parse_values, run_search
-    from exosim.assistance_report import SUMMARY_FILE, TABLE_FILE, heatmap_file
-    from exosim.executors import make_executor
-    from exosim.sweep import parse_speeds
-
     controllers = _names(args.controller, "--controller", tuple(SPACES),
                          "cannot be searched; allowed:")
-    given = {field: (option, getattr(args, option[2:])) for field, option in _TUNE_GRIDS.items()
+    given = {field: (option, getattr(args, option[2:])) for field, option in _SEARCH_GRIDS.items()
              if getattr(args, option[2:]) is not None}
     for option, _ in given.values():
         if not any(option in (SPACES[c].gain_option, SPACES[c].delay_option)
@@ -452,6 +461,7 @@ def cmd_tune(args: argparse.Namespace) -> None:
           f"{config.refine} refinement round(s), on {args.executor} into {args.out}",
           file=sys.stderr, flush=True)
     outcome = run_search(config, args.out, executor)
+    search_report.write_report(outcome)
     rows = []
     for controller in controllers:
         space = SPACES[controller]
@@ -464,15 +474,12 @@ def cmd_tune(args: argparse.Namespace) -> None:
     print(tabulate(rows, headers=("controller", "speed, m/s", "best", "reduction at best",
                                   "at the reference point"), tablefmt="github"))
     print(f"{outcome.ran} run(s), {outcome.skipped} already done, in {outcome.wall_s:.1f} s; "
-          f"wrote {args.out / TABLE_FILE}, {SUMMARY_FILE} and "
-          f"{', '.join(heatmap_file(v) for v in config.speeds_m_s)}")
+          f"wrote {args.out / search_report.TABLE_FILE}, {search_report.SUMMARY_FILE} and "
+          f"{', '.join(search_report.heatmap_file(v) for v in config.speeds_m_s)}")
 
 
 def cmd_env_check(args: argparse.Namespace) -> None:
     """Checks the Gymnasium and dm_control envs; a controller as the policy vs `simulate`."""
-    from exosim.envs.check import check
-    from exosim.sim import SimConfig
-
     config = SimConfig(subject=_subject(args), protocol=args.protocol, speed_m_s=args.speed,
                        seconds=args.seconds, condition=args.condition, controller=args.controller,
                        settle_s=min(SimConfig.settle_s, args.seconds / 3))
@@ -504,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     gait = commands.add_parser(
         "gait", help="reference gait and inverse dynamics along a protocol: CSV, plot, summary",
         description="Synthesises the subject's reference treadmill gait, runs inverse dynamics "
-                    "and writes one CSV row per sample (columns: exosim.tables).")
+                    "and writes one CSV row per sample (columns: exosim.gait_tables).")
     _add_subject_args(gait)
     gait.add_argument("--speed", type=float,
                       help=f"belt speed, m/s, in [{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] "
@@ -528,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Reads recorded joint angles (exosim.io.read_kinematics), resamples and "
                     "low-pass filters them, detects stance from the feet's motion and runs "
                     "kinematics-only inverse dynamics on the subject's model "
-                    "(exosim.recorded, exosim.dynamics).")
+                    "(exosim.measured, exosim.dynamics).")
     recorded.add_argument("--kinematics", type=Path, required=True,
                           help=".mot/.sto (OpenSim coordinates) or .csv (exosim columns)")
     recorded.add_argument("--mass", type=float, required=True, help="body mass, kg")
@@ -623,41 +630,45 @@ def build_parser() -> argparse.ArgumentParser:
                     "series as CSV. --seed picks the gait style and seeds the run.")
     _add_subject_args(sim)
     _add_run_args(sim)
-    sim.add_argument("--k", type=float, help="gmf/oracle assistance ratio (default 0.15)")
+    sim.add_argument("--k", type=float,
+                     help=f"gmf/oracle assistance ratio (default {_MID_LEVEL.gain_k:g})")
     sim.add_argument("--delta", type=float,
-                     help="gmf/oracle/dof delay, s (default 0.3 for gmf/oracle, 0.25 for dof)")
-    sim.add_argument("--kappa", type=float, help="dof feedback gain, Nm (default 10)")
-    sim.add_argument("--adaptation", type=float, default=1.0,
+                     help=f"gmf/oracle/dof delay, s (default {_MID_LEVEL.delay_s:g} for "
+                          f"gmf/oracle; dof's own default)")
+    sim.add_argument("--kappa", type=float, help="dof feedback gain, Nm (default: dof's own)")
+    sim.add_argument("--adaptation", type=float, default=_SIM.adaptation,
                      help="share of the exo torque the person takes off their hip, 0-1 "
-                          "(default 1)")
-    sim.add_argument("--settle", type=float, default=2.0,
-                     help="initial seconds left out of the metrics (default 2)")
+                          f"(default {_SIM.adaptation:g})")
+    sim.add_argument("--settle", type=float, default=_SIM.settle_s,
+                     help=f"initial seconds left out of the metrics (default {_SIM.settle_s:g})")
     sim.add_argument("--out", type=Path, required=True, help="write the JSON results here")
     sim.add_argument("--csv", type=Path, help="write the time series here")
     sim.set_defaults(func=cmd_simulate)
 
     sweep = commands.add_parser(
         "sweep", help="speed sweep: every subject x speed x condition, local pool or Ray",
-        description="Runs every subject x speed x condition cell (exosim.sweep) on a local "
+        description="Runs every subject x speed x condition cell (exosim.runs.sweep) on a local "
                     "process pool (one per core) or as Ray tasks, resumably: DIR/results.csv "
                     "and .parquet (one row per cell), DIR/summary.md (the metabolic proxy's "
-                    "changes beside the study's) and plots (exosim.sweep_report).")
+                    "changes beside the study's) and plots (exosim.runs.sweep_report).")
+    subject = DEFAULT_SUBJECT
     sweep.add_argument("--subjects", default="default",
-                       help="default (1.70 m, 67 kg, male), study (the study's 20 people) or a "
-                            "CSV with columns height_m, mass_kg and optional name, sex, seed")
-    sweep.add_argument("--speeds", default="0.5:1.85:0.05",
-                       help="start:stop:step and/or comma-separated speeds, m/s, in [0.5, 1.85] "
-                            "(default 0.5:1.85:0.05, the study's 28)")
-    sweep.add_argument("--conditions", default="no-exo,assist-off,assist-on",
-                       help="comma-separated subset of no-exo, assist-off, assist-on (default "
-                            "all three)")
-    sweep.add_argument("--controller", default="gmf",
-                       help="assist-on controller: gmf (default, shipped weights), oracle, dof, "
-                            "phase, or any registered name")
-    sweep.add_argument("--seconds", type=float,
-                       help="duration of each cell, s, > 2 (default 30: 26 strides at "
-                            "1.25 m/s after the first 2 s)")
-    sweep.add_argument("--executor", choices=("local", "ray"), default="local",
+                       help=f"default ({subject.height_m:g} m, {subject.mass_kg:g} kg, "
+                            f"{subject.sex}), study (the study's 20 people) or a CSV with "
+                            f"columns height_m, mass_kg and optional name, sex, seed")
+    sweep.add_argument("--speeds", default=DEFAULT_SPEEDS,
+                       help=f"start:stop:step and/or comma-separated speeds, m/s, in "
+                            f"[{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] (default "
+                            f"{DEFAULT_SPEEDS}, the study's 28)")
+    sweep.add_argument("--conditions", default=",".join(CONDITIONS),
+                       help=f"comma-separated subset of {', '.join(CONDITIONS)} (default all)")
+    sweep.add_argument("--controller", default=SweepConfig.controller,
+                       help=f"assist-on controller: {SweepConfig.controller} (default, shipped "
+                            f"weights), oracle, dof, phase, or any registered name")
+    sweep.add_argument("--seconds", type=float, default=_SWEEP_SECONDS,
+                       help=f"duration of each cell, s, > {_SIM.settle_s:g} (default "
+                            f"{_SWEEP_SECONDS:g})")
+    sweep.add_argument("--executor", choices=EXECUTORS, default=EXECUTORS[0],
                        help="local process pool (default) or Ray tasks (pip install "
                             "'exosim[ray]')")
     sweep.add_argument("--address",
@@ -672,36 +683,42 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sweep folder (DIR); a restarted sweep resumes there")
     sweep.set_defaults(func=cmd_sweep)
 
-    tune = commands.add_parser(
-        "tune", help="assistance search: the (k, delta) or (kappa, delta_t) that saves most",
+    mid, dof = SPACES["oracle"], SPACES["dof"]
+    search = commands.add_parser(
+        "search", help="assistance search: the (k, delta) or (kappa, delta_t) that saves most",
         description="Searches, per speed, a grid of (k, delta) for gmf and oracle or (kappa, "
                     "delta_t) for dof for the largest reduction of the person's metabolic proxy "
-                    "vs assist-off at the same speed (exosim.assistance), resumably: "
-                    "DIR/tuning.csv (every run), DIR/summary.md (the best point beside the "
-                    "study's k = 0.15, delta = 0.3 s) and DIR/heatmap_<speed>.png. Grids are "
+                    "vs assist-off at the same speed (exosim.runs.search), resumably: "
+                    f"DIR/{search_report.TABLE_FILE} (every run), DIR/"
+                    f"{search_report.SUMMARY_FILE} (the best point beside the study's "
+                    f"{mid.describe(*mid.reference)}) and DIR/heatmap_<speed>.png. Grids are "
                     "start:stop:step and/or comma-separated values.")
-    _add_subject_args(tune)
-    tune.add_argument("--controller", default="oracle",
-                      help="comma-separated gmf, oracle, dof (default oracle)")
-    tune.add_argument("--speeds", default="1.25",
-                      help="start:stop:step and/or comma-separated speeds, m/s, in [0.5, 1.85] "
-                           "(default 1.25)")
-    tune.add_argument("--k", help="gmf/oracle assistance ratios (default 0:0.3:0.05)")
-    tune.add_argument("--delta", help="gmf/oracle delays, s (default 0:0.5:0.1)")
-    tune.add_argument("--kappa", help="dof feedback gains, Nm (default 0:20:5)")
-    tune.add_argument("--delay", help="dof delays delta_t, s (default 0:0.5:0.1)")
-    tune.add_argument("--refine", type=int, default=0,
-                      help="rounds of a finer 3 x 3 grid around the best point (default 0)")
-    tune.add_argument("--seconds", type=float, default=10.0,
-                      help="duration of each run, s, > 2 (default 10)")
-    tune.add_argument("--executor", choices=("local", "ray"), default="local",
-                      help="local process pool (default) or Ray tasks")
-    tune.add_argument("--address", help="with --executor ray: auto or HOST:PORT of a cluster")
-    tune.add_argument("--workers", type=int,
-                      help="processes or local Ray CPUs (default: one per core)")
-    tune.add_argument("--out", type=Path, required=True,
-                      help="search folder (DIR); a restarted search resumes there")
-    tune.set_defaults(func=cmd_tune)
+    _add_subject_args(search)
+    search.add_argument("--controller", default=",".join(_SEARCH.controllers),
+                        help=f"comma-separated {', '.join(SPACES)} (default "
+                             f"{','.join(_SEARCH.controllers)})")
+    search.add_argument("--speeds", default=",".join(f"{v:g}" for v in _SEARCH.speeds_m_s),
+                        help=f"start:stop:step and/or comma-separated speeds, m/s, in "
+                             f"[{SPEED_RANGE_M_S[0]}, {SPEED_RANGE_M_S[1]}] (default "
+                             f"{','.join(f'{v:g}' for v in _SEARCH.speeds_m_s)})")
+    search.add_argument("--k", help=f"gmf/oracle assistance ratios (default {mid.default_gains})")
+    search.add_argument("--delta", help=f"gmf/oracle delays, s (default {mid.default_delays})")
+    search.add_argument("--kappa", help=f"dof feedback gains, Nm (default {dof.default_gains})")
+    search.add_argument("--delay", help=f"dof delays delta_t, s (default {dof.default_delays})")
+    search.add_argument("--refine", type=int, default=_SEARCH.refine,
+                        help="rounds of a finer 3 x 3 grid around the best point (default "
+                             f"{_SEARCH.refine})")
+    search.add_argument("--seconds", type=float, default=_SEARCH.seconds,
+                        help=f"duration of each run, s, > {_SIM.settle_s:g} (default "
+                             f"{_SEARCH.seconds:g})")
+    search.add_argument("--executor", choices=EXECUTORS, default=EXECUTORS[0],
+                        help="local process pool (default) or Ray tasks")
+    search.add_argument("--address", help="with --executor ray: auto or HOST:PORT of a cluster")
+    search.add_argument("--workers", type=int,
+                        help="processes or local Ray CPUs (default: one per core)")
+    search.add_argument("--out", type=Path, required=True,
+                        help="search folder (DIR); a restarted search resumes there")
+    search.set_defaults(func=cmd_search)
 
     env_check = commands.add_parser(
         "env-check", help="check the Gymnasium and dm_control envs, run a controller as policy",
@@ -713,8 +730,7 @@ def build_parser() -> argparse.ArgumentParser:
                            choices=("exosim/HipExo-v0", "exosim/HipExoRandom-v0",
                                     "exosim/HipExoStartStop-v0"), help="env id to check")
     env_check.add_argument("--controller", default="oracle", help="registered controller")
-    env_check.add_argument("--condition", default="assist-on",
-                           choices=("no-exo", "assist-off", "assist-on"))
+    env_check.add_argument("--condition", default=ASSIST_ON, choices=CONDITIONS)
     env_check.add_argument("--protocol", choices=PROTOCOLS, default="constant")
     env_check.add_argument("--speed", type=float, default=1.25, help="belt speed, m/s")
     env_check.add_argument("--seconds", type=float, default=5.0, help="episode length, s")

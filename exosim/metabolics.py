@@ -1,4 +1,4 @@
-"""Metabolic-cost proxies from the person's joint moments and angular velocities (pure numpy).
+"""Metabolic-cost proxies from the person's joint moments and angular velocities (numpy).
 
 Per joint j, with the internal moment the PERSON produces M_j(t) (N·m, + in the joint's positive
 direction) and the joint angular velocity w_j(t) (rad/s, same positive direction):
@@ -30,6 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exosim.model import SIDES
+
+PROXY_JOINTS = tuple(f"{joint}_{side}" for side in SIDES
+                     for joint in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion"))
+"""Joints of `metabolic_proxy_w_per_kg`: sagittal hips, knees and ankles of both legs."""
 MARGARIA_POSITIVE_EFFICIENCY = 0.25
 MARGARIA_NEGATIVE_EFFICIENCY = 1.2
 
@@ -129,6 +134,16 @@ class MetabolicProxies:
     def positive_work_j_per_kg_per_stride(self) -> np.ndarray:
         """Mean W+ / m per full stride, J/kg per stride (NaN without a stride)."""
         return _stride_mean(self.stride_positive_work_j_per_kg)
+
+    @property
+    def positive_work_j_per_stride(self) -> np.ndarray:
+        """Mean W+ per full stride, J per stride (NaN without a stride)."""
+        return self.positive_work_j_per_kg_per_stride * self.mass_kg
+
+    @property
+    def negative_work_j_per_stride(self) -> np.ndarray:
+        """Mean W- per full stride, J per stride (NaN without a stride)."""
+        return self.negative_work_j_per_kg_per_stride * self.mass_kg
 
     @property
     def negative_work_j_per_kg_per_stride(self) -> np.ndarray:

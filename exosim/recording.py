@@ -34,9 +34,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from exosim.io import write_bytes_atomic
+from exosim.files import write_bytes_atomic
 from exosim.metabolics import joint_power
-from exosim.model import SIDES, HumanoidModel, build
+from exosim.model import HIP_FLEXION_JOINTS, SIDES, HumanoidModel, build
 from exosim.sim import SimResult
 
 TIMELINE = "sim_time"
@@ -77,7 +77,7 @@ class Series:
 
 def signal_series(result: SimResult) -> list[Series]:
     """Every time series of the recording (the `signals/...` rows of the module table)."""
-    hips = [result.joint_names.index(f"hip_flexion_{side}") for side in SIDES]
+    hips = [result.joint_names.index(joint) for joint in HIP_FLEXION_JOINTS]
     hip_rate = result.joint_velocity_rad_s[:, hips]  # (N, 2) rad/s
     power = {"person": joint_power(result.person_torque_nm[:, hips], hip_rate),
              "exo": joint_power(result.exo_torque_nm, hip_rate)}

@@ -80,8 +80,9 @@ class Encoder:
         self._threshold = _dropout_threshold(dropout)
         self._drops = dropout > 0.0
         self._resolution_rad = spec.encoder_resolution_rad
-        self._history: deque[tuple[float, np.ndarray]] = deque()
-        self._noise = self._dropped = np.empty((0, 2))
+        self._history: deque[tuple[float, float, float]] = deque()  # (time, left, right)
+        self._noise: list[list[float]] = []  # a block of noise (left, right), rad, as floats
+        self._dropped: list[list[bool]] = []
         self._next = 0  # row of `_noise` and `_dropped` of the next reading
 
     def reset(self) -> None:
@@ -93,18 +94,29 @@ class Encoder:
         history = self._history
         if history and time_s < history[-1][0]:
             raise ValueError(f"time_s = {time_s!r} s went back from {history[-1][0]!r} s")
-        history.append((time_s, np.array(true_angle_rad, dtype=float)))
+        left, right = np.asarray(true_angle_rad, dtype=float).tolist()
+        history.append((time_s, left, right))
         due = time_s - self.spec.encoder_delay_s + _TIME_TOLERANCE_S
         while len(history) > 1 and history[1][0] <= due:
             history.popleft()
         if self._next == len(self._noise):
-            self._noise, self._dropped = _noise(self.spec, self._rng, _BLOCK_READINGS,
-                                                self._threshold)
+            noise, dropped = _noise(self.spec, self._rng, _BLOCK_READINGS, self._threshold)
+            self._noise, self._dropped = noise.tolist(), dropped.tolist()
             self._next = 0
         k = self._next
         self._next = k + 1
-        return _reading(history[0][1], self._noise[k], self._dropped[k] if self._drops else None,
-                        self._resolution_rad)
+        _, *delayed = history[0]
+        return np.array([math.nan if self._drops and drop else self._quantise(angle + n)
+                         for angle, n, drop in zip(delayed, self._noise[k], self._dropped[k],
+                                                   strict=True)])
+
+    def _quantise(self, angle_rad: float) -> float:
+        """`_reading`'s rounding to the resolution in floats, bit for bit (round() rounds half to
+        even as np.rint; copysign keeps its signed zeros): cheaper than numpy on two values."""
+        counts = angle_rad / self._resolution_rad
+        if not math.isfinite(counts):
+            return counts
+        return math.copysign(float(round(counts)), counts) * self._resolution_rad
 
 
 def encode(time_s: np.ndarray, angle_rad: np.ndarray, spec: ExoSpec, rng: np.random.Generator,

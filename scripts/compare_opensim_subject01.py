@@ -5,7 +5,7 @@ opensim_subject01/`: `subject01_walk_IK.mot` (joint angles, 60 Hz, 2.5 s of trea
 `subject01_walk_ID.sto` (OpenSim's ID with the measured force plates, N·m, + = flexor, the same
 sign as exosim's hip flexion moment).
 
-exosim runs `exosim.recorded.trajectory_from_kinematics` (6 Hz zero-lag low-pass, stance detected
+exosim runs `exosim.measured.trajectory_from_kinematics` (6 Hz zero-lag low-pass, stance detected
 from the feet's motion) and `exosim.dynamics.inverse_dynamics` on its own model of the subject:
 mass 72.6 kg (the sum of subject01.osim's bodies), height 1.9 m. The height is not recorded: the
 data's `subject.json` estimates ~1.9 m from the static trial's acromion height (1.555 m / 0.818,
@@ -30,8 +30,8 @@ from tabulate import tabulate
 
 from exosim.dynamics import inverse_dynamics
 from exosim.io import read_kinematics, read_opensim_table
+from exosim.measured import trajectory_from_kinematics
 from exosim.model import SIDES, build
-from exosim.recorded import trajectory_from_kinematics
 from exosim.subject import Subject
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "opensim_subject01"

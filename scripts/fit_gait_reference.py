@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from exosim import fourier
+
 REPO = Path(__file__).resolve().parents[1]
 OUT_JSON = REPO / "exosim" / "data" / "gait_reference.json"
 OUT_CSV = REPO / "exosim" / "data" / "normative_bands.csv"
@@ -109,12 +111,7 @@ def read_curves(path: Path, condition: str) -> Curves:
 
 def fourier_design(pct: np.ndarray) -> np.ndarray:
     """Design matrix [1, cos 2pi k phi, sin 2pi k phi, ...] for phase phi = pct / 100."""
-    phase = 2.0 * np.pi * pct[:, None] / 100.0 * np.arange(1, N_HARMONICS + 1)[None, :]
-    cols = np.empty((pct.size, 2 * N_HARMONICS + 1))
-    cols[:, 0] = 1.0
-    cols[:, 1::2] = np.cos(phase)
-    cols[:, 2::2] = np.sin(phase)
-    return cols
+    return fourier.basis(pct / 100.0, N_HARMONICS)
 
 
 def fourier_fit(pct: np.ndarray, y: np.ndarray) -> np.ndarray:

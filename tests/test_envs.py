@@ -14,7 +14,7 @@ import pytest
 from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
-import exosim  # noqa: F401  (registers the env ids)
+import exosim.envs  # noqa: F401  (registers the env ids)
 from controllers.oracle import OracleController
 from exosim.control import EncoderSample
 from exosim.envs import dm_control_env

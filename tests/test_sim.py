@@ -209,11 +209,11 @@ def test_moment_rmse_of_an_estimating_controller(family):
 
 
 def test_simulate_command_writes_json_and_csv(tmp_path, capsys, monkeypatch, family):
-    import exosim.sim
+    import exosim.sim.simulation
 
     # The command's own gait synthesis is not under test here: reuse the shared cycle.
-    reference = exosim.sim.reference_gait
-    monkeypatch.setattr(exosim.sim, "reference_gait",
+    reference = exosim.sim.simulation.reference_gait
+    monkeypatch.setattr(exosim.sim.simulation, "reference_gait",
                         lambda *args, **kwargs: reference(*args, **{**kwargs, "family": family}))
     out, csv = tmp_path / "run.json", tmp_path / "run.csv"
     main(["simulate", "--condition", "no-exo", "--seconds", "2", "--settle", "0.5",

@@ -18,18 +18,12 @@ import numpy as np
 import pytest
 
 from exosim import cli, provenance
-from exosim.executors import LocalExecutor, RayExecutor, make_executor
 from exosim.protocols import STUDY_SPEEDS_M_S
-from exosim.sim import METRIC_KEYS
-from exosim.subject import DEFAULT_SUBJECT, Subject
-from exosim.sweep import (
-    CELLS_DIR,
+from exosim.runs.cells import CELLS_DIR, CYCLE_BINS, NO_CONTROLLER, CellResult, gait_cycle_mean
+from exosim.runs.executors import LocalExecutor, RayExecutor, make_executor
+from exosim.runs.sweep import (
     CONFIG_FILE,
-    CYCLE_BINS,
-    NO_CONTROLLER,
-    CellResult,
     SweepConfig,
-    gait_cycle_mean,
     parse_speeds,
     read_subjects,
     resolve_subjects,
@@ -37,7 +31,9 @@ from exosim.sweep import (
     run_group,
     run_sweep,
 )
-from exosim.sweep_report import PLOT_FILES, SUMMARY_FILE
+from exosim.runs.sweep_report import PLOT_FILES, SUMMARY_FILE, write_report
+from exosim.sim import METRIC_KEYS
+from exosim.subject import DEFAULT_SUBJECT, Subject
 
 REPO = Path(__file__).resolve().parents[1]
 FAKE_FACTORS = {"no-exo": 1.0, "assist-off": 1.125, "assist-on": 0.9}
@@ -147,7 +143,7 @@ def test_cell_keys_follow_the_code_that_runs_them(monkeypatch: pytest.MonkeyPatc
                          seconds=5.0)
     before = config.cells[0].key
     read = Path.read_bytes
-    for edited, changes in (("gmf.py", True), ("sim.py", True), ("gmf_gru.safetensors", True),
+    for edited, changes in (("gmf.py", True), ("simulation.py", True), ("gmf_gru.safetensors", True),
                             ("experiments.py", False)):
         monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
             b"\nEDITED = 1\n" if path.name == edited else b""))
@@ -206,8 +202,8 @@ def test_an_exception_in_a_cell_is_its_result(monkeypatch):
         raise KeyError("bang")
 
     families = []
-    monkeypatch.setattr("exosim.gait.gait_family", lambda *args: families.append(args))
-    monkeypatch.setattr("exosim.sim.simulate", simulate)
+    monkeypatch.setattr("exosim.runs.cells.gait_family", lambda *args: families.append(args))
+    monkeypatch.setattr("exosim.runs.cells.simulate", simulate)
     cells = SweepConfig(speeds_m_s=(1.0,), controller="oracle").cells
     results = run_group(cells)
     assert len(families) == 1  # one gait synthesis for the person and speed
@@ -222,6 +218,7 @@ def test_fake_sweep_tables_summary_and_resume(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0, 1.5), controller="oracle", seconds=5.0)
     executor = SerialExecutor()
     outcome = run_sweep(config, tmp_path, executor, progress=False, group_fn=fake_group)
+    write_report(outcome)
     assert outcome.ran == 6 and outcome.skipped == 0
     assert [len(group) for group in executor.calls] == [3, 3]  # a task per person and speed
     rows = _rows(tmp_path)
@@ -253,21 +250,21 @@ def test_fake_sweep_tables_summary_and_resume(tmp_path):
 
 def test_recordings_are_written_and_missing_ones_rerun(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
-    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, group_fn=fake_group)
+    run_sweep(config, tmp_path, SerialExecutor(), progress=False, group_fn=fake_group)
     executor = SerialExecutor()
-    run_sweep(config, tmp_path, executor, record=True, report=False, progress=False,
+    run_sweep(config, tmp_path, executor, record=True, progress=False,
               group_fn=fake_group)
     assert len(executor.calls) == 1  # it had no recording yet
     assert (tmp_path / "recordings" / "default_1.00_no-exo_none.rrd").read_bytes() == b"rrd"
     executor = SerialExecutor()
-    run_sweep(config, tmp_path, executor, record=True, report=False, progress=False,
+    run_sweep(config, tmp_path, executor, record=True, progress=False,
               group_fn=fake_group)
     assert executor.calls == []
 
 
 def test_record_speeds_record_only_their_cells(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0, 1.5), conditions=("no-exo",), seconds=5.0)
-    run_sweep(config, tmp_path, SerialExecutor(), record=(1.5,), report=False, progress=False,
+    run_sweep(config, tmp_path, SerialExecutor(), record=(1.5,), progress=False,
               group_fn=fake_group)
     assert sorted(p.name for p in (tmp_path / "recordings").iterdir()) == [
         "default_1.50_no-exo_none.rrd"]
@@ -278,7 +275,7 @@ def test_record_speeds_record_only_their_cells(tmp_path):
 
 def test_another_sweeps_folder_is_refused_untouched(tmp_path):
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=5.0)
-    run_sweep(config, tmp_path, SerialExecutor(), report=False, progress=False, group_fn=fake_group)
+    run_sweep(config, tmp_path, SerialExecutor(), progress=False, group_fn=fake_group)
     before = _files(tmp_path)
     other = SweepConfig(speeds_m_s=(1.0, 1.2), conditions=("no-exo",), seconds=5.0)
     with pytest.raises(ValueError, match=r"holds another sweep .* differs in speeds_m_s"):
@@ -360,9 +357,9 @@ def test_ray_gives_the_local_executors_results(tmp_path):
     pytest.importorskip("ray")
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("assist-off", "assist-on"),
                          controller="oracle", seconds=REAL_SECONDS)
-    local = run_sweep(config, tmp_path / "local", LocalExecutor(2), report=False,
+    local = run_sweep(config, tmp_path / "local", LocalExecutor(2),
                       progress=False)
-    ray = run_sweep(config, tmp_path / "ray", RayExecutor(2), report=False, progress=False)
+    ray = run_sweep(config, tmp_path / "ray", RayExecutor(2), progress=False)
 
     def results(folder: Path) -> dict[str, dict]:
         stored = {}
@@ -383,7 +380,7 @@ def test_record_writes_a_readable_recording_per_cell(tmp_path):
     import rerun as rr
 
     config = SweepConfig(speeds_m_s=(1.0,), conditions=("no-exo",), seconds=REAL_SECONDS)
-    outcome = run_sweep(config, tmp_path, LocalExecutor(1), record=True, report=False,
+    outcome = run_sweep(config, tmp_path, LocalExecutor(1), record=True,
                         progress=False)
     assert [r.status for r in outcome.results.values()] == ["ok"]
     path = tmp_path / "recordings" / "default_1.00_no-exo_none.rrd"

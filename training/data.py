@@ -70,8 +70,8 @@ from exosim.cohort import (
 )
 from exosim.dynamics import inverse_dynamics
 from exosim.exo import ExoSpec
+from exosim.files import write_bytes_atomic, write_json_atomic
 from exosim.gait import reference_gait
-from exosim.io import write_bytes_atomic, write_json_atomic
 from exosim.model import build
 from exosim.parallel import single_threaded_workers
 from exosim.protocols import SpeedProfile, study

@@ -24,7 +24,8 @@ import numpy as np
 
 from controllers.gmf import DEFAULT_WEIGHTS
 from controllers.weights import check_body_parameters, load_weights
-from exosim.io import Kinematics, resample_and_filter, write_csv_atomic, write_json_atomic
+from exosim.files import write_csv_atomic, write_json_atomic
+from exosim.io import Kinematics, resample_and_filter
 from exosim.sensors import differentiate
 from training.export import load_model
 from training.train import predict, rmse

@@ -79,7 +79,7 @@ from scipy import stats
 from tqdm import tqdm
 
 from controllers.weights import load_weights
-from exosim.io import write_bytes_atomic, write_json_atomic
+from exosim.files import write_bytes_atomic, write_json_atomic
 from training.data import Dataset, DatasetConfig, config_hash, generate, load
 from training.export import export, load_model
 from training.models import METHODS, GMFModel
@@ -385,17 +385,21 @@ def _finished_record(folder: Path, spec: RunSpec, key: str) -> dict | None:
 
 
 def _run(spec: RunSpec, config: ExperimentConfig, splits: Splits, key: str,
-         folder: Path) -> dict:
-    """Trains, exports and evaluates one run; its record."""
+         folder: Path, trained: dict[str, TrainResult]) -> dict:
+    """Trains, exports and evaluates one run; its record. `trained` holds the runs trained in
+    this call by name (a frozen run's base comes from there, or from its file when the base
+    finished in an earlier call); the new run is added."""
     train_config = _train_config(config, spec)
     with warnings.catch_warnings():  # a collapse is reported in the record and the report
         warnings.filterwarnings("ignore", "the GMF generator collapsed", RuntimeWarning)
         if spec.frozen_from is None:
             result = train(train_config, splits.train, splits.val)
         else:
-            base = _load_result(folder / f"{spec.frozen_from}.safetensors")
+            base = trained.get(spec.frozen_from) or _load_result(
+                folder / f"{spec.frozen_from}.safetensors")
             result = train_estimator_on_frozen_gmf(train_config, base, splits.train, splits.val)
     export(result, folder / f"{spec.name}.safetensors")  # written atomically
+    trained[spec.name] = result
     record = {"format_version": RESULTS_VERSION, "name": spec.name, "key": key,
               "estimator": spec.estimator, "method": spec.method, "repeat": spec.repeat,
               "frozen_from": spec.frozen_from, "train_config": asdict(result.config),
@@ -496,6 +500,7 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
             "test_ids": splits.test_ids, "eval_stride": config.budget.eval_stride}
     records: dict[str, dict] = {}
     keys: dict[str, str] = {}
+    trained: dict[str, TrainResult] = {}
     specs = plan(config)
     with tqdm(specs, desc=f"{config.experiment} runs", unit="run", disable=not progress) as bar:
         for spec in bar:
@@ -504,7 +509,8 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
                 "train_config": asdict(_train_config(config, spec)),
                 "frozen_from": keys.get(spec.frozen_from)})
             record = _finished_record(runs, spec, keys[spec.name])
-            records[spec.name] = record or _run(spec, config, splits, keys[spec.name], runs)
+            records[spec.name] = record or _run(spec, config, splits, keys[spec.name], runs,
+                                                trained)
     all_records = list(records.values())
     grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in all_records:

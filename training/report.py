@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from exosim.io import write_figure_atomic, write_text_atomic
+from exosim.files import write_figure_atomic, write_text_atomic
 from training.data import Dataset
 from training.models import ESTIMATORS, METHODS
 from training.splits import mean_hold_cycles

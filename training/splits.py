@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from sklearn.cluster import KMeans
 from sklearn.manifold import TSNE
 
-from exosim.io import write_bytes_atomic
+from exosim.files import write_bytes_atomic
 from exosim.strides import normalise, stride_windows
 from training.data import Dataset, SubjectData
 from training.windows import LEFT, leave_subjects_out_folds

@@ -36,6 +36,7 @@ from dm_env import specs
 
 from exosim.control import EncoderSample
 from exosim.envs import task as hip_task
+from exosim.model import HIP_FLEXION_JOINTS
 from exosim.sim import SimConfig, Simulation, Tick
 
 _SEED_BOUND = 2**32
@@ -92,7 +93,7 @@ class HipExoPhysics(dm_mujoco.Physics):
 
     def hip_angles(self) -> np.ndarray:
         """True hip flexion angles (left, right), rad."""
-        return self.named.data.qpos[["hip_flexion_l", "hip_flexion_r"]].copy()
+        return self.named.data.qpos[list(HIP_FLEXION_JOINTS)].copy()
 
 
 class HipExoControlTask(control.Task):

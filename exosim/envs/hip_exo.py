@@ -1,6 +1,6 @@
 """Gymnasium environment: a person walking on the treadmill with the hip exo under your control.
 
-Registered on `import exosim` as `exosim/HipExo-v0` (the fixed task), `exosim/HipExoRandom-v0`
+Registered on `import exosim.envs` as `exosim/HipExo-v0` (the fixed task), `exosim/HipExoRandom-v0`
 (a new subject and speed every episode) and `exosim/HipExoStartStop-v0` (standing, up to speed,
 standing again). The task itself (observation, reward, termination) is `exosim.envs.task`.
 """

@@ -1,6 +1,6 @@
-"""An assistance search's report: `tuning.csv`, `summary.md` and a heat map per speed.
+"""An assistance search's report: `search.csv`, `summary.md` and a heat map per speed.
 
-`tuning.csv` has one row per run (the assist-off runs, then every assist-on point with its
+`search.csv` has one row per run (the assist-off runs, then every assist-on point with its
 reduction vs the assist-off run at its speed); `summary.md` per controller and speed the best
 point beside the reference point; `heatmap_<speed>.png` the reduction over the (gain, delay) grid,
 a panel per controller, with the best point (star), the reference point (circle) and refined
@@ -18,22 +18,22 @@ from typing import Any
 
 import numpy as np
 
-from exosim.assistance import PROXY, SPACES, Point, SearchOutcome
-from exosim.io import write_figure_atomic, write_text_atomic
+from exosim.files import write_figure_atomic, write_text_atomic
+from exosim.runs.cells import NO_CONTROLLER, CellResult
+from exosim.runs.search import PROXY, SPACES, Point, SearchOutcome
 from exosim.sim import SimConfig
-from exosim.sweep import NO_CONTROLLER, CellResult
 
-TABLE_FILE = "tuning.csv"
+TABLE_FILE = "search.csv"
 SUMMARY_FILE = "summary.md"
 _SHOWN_METRICS = ("hip_positive_work_j_per_kg_per_stride", "hip_positive_power_w_per_kg",
                   "peak_assist_stance_nm", "peak_assist_swing_nm", "exo_positive_power_w",
                   "exo_net_power_w", "moment_rmse_nm_per_kg", "tracking_rms_deg",
                   "support_force_rms_bw")
-"""Metrics copied into `tuning.csv` besides the proxy."""
+"""Metrics copied into `search.csv` besides the proxy."""
 
 
 def table_columns() -> tuple[str, ...]:
-    """The columns of `tuning.csv`, units in the names."""
+    """The columns of `search.csv`, units in the names."""
     return ("controller", "condition", "speed_m_s", "gain_k", "kappa_nm", "delay_s", "stage",
             PROXY, "assist_off_proxy_w_per_kg", "reduction_w_per_kg", "reduction_pct",
             *_SHOWN_METRICS, "status", "error", "wall_s")
@@ -201,7 +201,7 @@ def write_heatmap(outcome: SearchOutcome, speed_m_s: float) -> Path:
 
 
 def write_report(outcome: SearchOutcome) -> None:
-    """`tuning.csv`, `summary.md` and the heat maps, into the search's folder."""
+    """`search.csv`, `summary.md` and the heat maps, into the search's folder."""
     _write_table(outcome)
     write_text_atomic(outcome.folder / SUMMARY_FILE, summary_markdown(outcome))
     for speed in outcome.config.speeds_m_s:

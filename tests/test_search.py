@@ -1,4 +1,4 @@
-"""exosim tune: the grid and its checks, refinement, a real 2 x 2 oracle search, resuming."""
+"""exosim search: the grid and its checks, refinement, a real 2 x 2 oracle search, resuming."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from exosim import cli
-from exosim.assistance import (
-    CELLS_DIR,
+from exosim.runs.cells import CELLS_DIR, cell_key
+from exosim.runs.search import (
     DELAYED_OUTPUT_FEEDBACK,
     MAX_VALUES,
     MID_LEVEL,
@@ -17,13 +17,18 @@ from exosim.assistance import (
     SearchConfig,
     assist_off_config,
     assist_on_config,
-    cell_key,
     grid_points,
     parse_values,
     refinement,
     run_search,
 )
-from exosim.assistance_report import SUMMARY_FILE, TABLE_FILE, heatmap_file, table_columns
+from exosim.runs.search_report import (
+    SUMMARY_FILE,
+    TABLE_FILE,
+    heatmap_file,
+    table_columns,
+    write_report,
+)
 from exosim.sim import SimConfig
 from exosim.subject import Subject
 
@@ -59,9 +64,10 @@ def _rows(folder: Path) -> list[dict[str, str]]:
 @pytest.fixture(scope="module")
 def searched(tmp_path_factory):
     """2 x 2 oracle and dof grids with their reference points at 1.25 m/s, 3 s runs."""
-    folder = tmp_path_factory.mktemp("tune")
+    folder = tmp_path_factory.mktemp("search")
     executor = SerialExecutor()
     outcome = run_search(_config(), folder, executor, progress=False)
+    write_report(outcome)
     return folder, outcome, executor
 
 
@@ -202,7 +208,7 @@ def test_resume_skips_finished_cells(searched):
 
 def test_cli_tune_resumes_the_search(searched, capsys):
     folder, outcome, _ = searched
-    cli.main(["tune", "--controller", "oracle,dof", "--k", "0,0.2", "--delta", "0,0.3",
+    cli.main(["search", "--controller", "oracle,dof", "--k", "0,0.2", "--delta", "0,0.3",
               "--kappa", "0,10", "--delay", "0,0.3", "--seconds", str(SECONDS),
               "--workers", "1", "--out", str(folder)])
     out = capsys.readouterr().out
@@ -218,6 +224,6 @@ def test_cli_tune_rejects_bad_grids(tmp_path, capsys):
                         (["--k", "0:2:0.5"], "gain_k = 2.0"),
                         (["--controller", "zero"], "['zero'] cannot be searched")):
         with pytest.raises(SystemExit) as exit_:
-            cli.main(["tune", *argv, "--out", str(tmp_path / "t")])
+            cli.main(["search", *argv, "--out", str(tmp_path / "t")])
         assert exit_.value.code == 2 and named in capsys.readouterr().err
     assert not (tmp_path / "t").exists()

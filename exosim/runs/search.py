@@ -17,45 +17,49 @@ assistance always saves more, and the gain's optimum lies at the edge of any gri
 within the motors' peak torque; the delay's optimum is the finding.
 
 The output folder (every file written atomically; restarted, the search skips finished cells,
-keyed by the SHA-256 of the run's config, so a changed simulation or new weights need a new
-folder):
+`exosim.runs.cells.CellStore`):
 
 | path | what |
 |---|---|
 | `search.json` | the last search's config |
-| `cells/<key>.json` | one finished run: its config and `exosim.sweep.CellResult` |
-| `tuning.csv` | one row per cell (assist-off and every assist-on point) |
-| `summary.md` | per controller and speed: the best point beside the reference point |
-| `heatmap_<speed>.png` | the reduction over the grid, a panel per controller |
+| `cells/<key>.json` | one finished run: its config and `exosim.runs.cells.CellResult` |
+| `search.csv`, `summary.md`, `heatmap_<speed>.png` | the report (`exosim.runs.search_report`) |
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from exosim import grids
 from exosim.control import make_controller
-from exosim.executors import Executor, LocalExecutor
-from exosim.gait import GaitFamily, gait_family
-from exosim.grids import DECIMALS
-from exosim.io import write_json_atomic
-from exosim.protocols import SPEED_RANGE_M_S
-from exosim.provenance import run_digest
-from exosim.sim import SimConfig, simulate
+from exosim.files import write_json_atomic
+from exosim.gait import GaitFamily
+from exosim.runs import grids
+from exosim.runs.cells import (
+    NO_CONTROLLER,
+    CellResult,
+    CellStore,
+    cell_key,
+    check_out_folder,
+    check_seconds,
+    check_speeds,
+    run_cell,
+    speed_family,
+)
+from exosim.runs.executors import Executor, LocalExecutor
+from exosim.runs.grids import DECIMALS
+from exosim.sim import SimConfig
+from exosim.sim.config import ASSIST_OFF, ASSIST_ON
 from exosim.subject import DEFAULT_SUBJECT, Subject
-from exosim.sweep import NO_CONTROLLER, CellResult, cell_result, error_result
 
-FORMAT = "exosim-assistance"
-FORMAT_VERSION = 1
-CELLS_DIR = "cells"
+FORMAT = "exosim-search"
+FORMAT_VERSION = 2
 CONFIG_FILE = "search.json"
 DEFAULT_SECONDS = 10.0
 """Per cell, s: 8 s measured after the settling time, about 7 strides at 1.25 m/s."""
@@ -63,7 +67,6 @@ MAX_VALUES = 100
 """Most values per searched parameter."""
 STAGES = ("grid", "refine", "reference")
 PROXY = "metabolic_proxy_w_per_kg"
-_FINISHED = ("ok", "failed")
 
 
 @dataclass(frozen=True)
@@ -115,7 +118,7 @@ SPACES = {"gmf": MID_LEVEL, "oracle": MID_LEVEL, "dof": DELAYED_OUTPUT_FEEDBACK}
 
 # --- the grid ---------------------------------------------------------------------------------
 def parse_values(text: str, option: str) -> tuple[float, ...]:
-    """A grid option's values (`exosim.grids.parse_values`), ascending, at most `MAX_VALUES`."""
+    """A grid option's values (`grids.parse_values`), ascending, at most `MAX_VALUES`."""
     return tuple(sorted(grids.parse_values(text, option, max_values=MAX_VALUES)))
 
 
@@ -164,26 +167,18 @@ class SearchConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("controllers", "speeds_m_s"):
-            values = tuple(getattr(self, name))
-            if not values or len(set(values)) < len(values):
-                raise ValueError(f"SearchConfig.{name} = {values!r} must be non-empty and "
-                                 f"distinct")
-            object.__setattr__(self, name, values)
+        controllers = tuple(self.controllers)
+        if not controllers or len(set(controllers)) < len(controllers):
+            raise ValueError(f"SearchConfig.controllers = {controllers!r} must be non-empty and "
+                             f"distinct")
+        object.__setattr__(self, "controllers", controllers)
         unknown = [c for c in self.controllers if c not in SPACES]
         if unknown:
             raise ValueError(f"SearchConfig.controllers: {unknown} cannot be searched; allowed: "
                              f"{', '.join(SPACES)}")
-        low, high = SPEED_RANGE_M_S
-        bad = [v for v in self.speeds_m_s if not low <= v <= high]
-        if bad:
-            raise ValueError(f"SearchConfig.speeds_m_s: {bad} outside [{low}, {high}] m/s")
         object.__setattr__(self, "speeds_m_s",
-                           tuple(round(float(v), DECIMALS) for v in self.speeds_m_s))
-        settle_s = SimConfig.settle_s
-        if not self.seconds > settle_s:  # also rejects NaN
-            raise ValueError(f"SearchConfig.seconds = {self.seconds!r} s must exceed the "
-                             f"simulation's settling time, {settle_s:g} s")
+                           check_speeds("SearchConfig.speeds_m_s", self.speeds_m_s))
+        object.__setattr__(self, "seconds", check_seconds("SearchConfig.seconds", self.seconds))
         if isinstance(self.refine, bool) or not isinstance(self.refine, int) or self.refine < 0:
             raise ValueError(f"SearchConfig.refine = {self.refine!r} must be an integer >= 0")
         for name in _GRID_FIELDS:
@@ -236,32 +231,17 @@ class SearchConfig:
 def assist_off_config(config: SearchConfig, speed_m_s: float) -> SimConfig:
     """The assist-off run every assist-on point at `speed_m_s` is compared with."""
     return SimConfig(subject=config.subject, speed_m_s=speed_m_s, seconds=config.seconds,
-                     condition="assist-off", controller=NO_CONTROLLER, seed=config.seed)
+                     condition=ASSIST_OFF, controller=NO_CONTROLLER, seed=config.seed)
 
 
 def assist_on_config(config: SearchConfig, controller: str, speed_m_s: float, gain: float,
                      delay_s: float) -> SimConfig:
     """The run of one grid point."""
     return SimConfig(subject=config.subject, speed_m_s=speed_m_s, seconds=config.seconds,
-                     condition="assist-on", controller=controller,
+                     condition=ASSIST_ON, controller=controller,
                      controller_params=((SPACES[controller].gain_param, gain),
                                         ("delay_s", delay_s)),
                      seed=config.seed)
-
-
-def _identity(run: SimConfig) -> dict[str, Any]:
-    """What makes a run: its config without the person's name."""
-    identity = run.to_dict()
-    del identity["subject"]["name"]
-    return identity
-
-
-def cell_key(run: SimConfig) -> str:
-    """16 hex digits of the SHA-256 of the run's config (but the person's name) and the code
-    that runs it (`exosim.provenance.run_digest`): the cell's file name."""
-    text = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION,
-                       "run": _identity(run), "code": run_digest()}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def grid_points(config: SearchConfig, controller: str) -> dict[tuple[float, float], str]:
@@ -293,41 +273,9 @@ def _step(values: tuple[float, ...]) -> float:
     return float(np.diff(values).min()) if len(values) > 1 else 0.0
 
 
-def make_family(item: tuple[Subject, float]) -> GaitFamily:
-    """The gait family of (person, speed) (about 1 s); a plain function, as executors (Ray)
-    need."""
-    subject, speed_m_s = item
-    return gait_family(subject, (speed_m_s,))
-
-
-def run_cell(item: tuple[SimConfig, GaitFamily]) -> CellResult:
-    """Simulates one run on its speed's gait family; an exception becomes status "error"."""
-    run, family = item
-    start = time.perf_counter()
-    try:
-        result = simulate(run, family=family)
-    except Exception as error:  # recorded with the cell; the search goes on
-        return error_result(error, time.perf_counter() - start)
-    return cell_result(result, time.perf_counter() - start, record=False)
-
-
-def _load(folder: Path, run: SimConfig) -> CellResult | None:
-    """The stored result of `run` when finished ("ok" or "failed"), else None."""
-    try:
-        data = json.loads((folder / CELLS_DIR / f"{cell_key(run)}.json").read_text("utf-8"))
-        if data["key"] != cell_key(run) or data["run"] != _identity(run):
-            return None
-        result = CellResult.from_dict(data["result"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return result if result.status in _FINISHED else None
-
-
-def _store(folder: Path, run: SimConfig, result: CellResult) -> None:
-    key = cell_key(run)
-    write_json_atomic(folder / CELLS_DIR / f"{key}.json", {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "key": key, "run": _identity(run),
-        "result": result.to_dict()})
+def _run_on_family(item: tuple[SimConfig, GaitFamily]) -> CellResult:
+    """One executor task: `run_cell` of (run, its speed's family)."""
+    return run_cell(*item)
 
 
 # --- results ----------------------------------------------------------------------------------
@@ -403,7 +351,7 @@ class SearchOutcome:
 class _Cells:
     """The search's runs so far, by cell key, and how many ran or were found."""
 
-    folder: Path
+    store: CellStore
     subject: Subject
     executor: Executor
     progress: bool
@@ -414,14 +362,12 @@ class _Cells:
 
     def run(self, runs: list[SimConfig], stage: str) -> None:
         """Loads or simulates every run of `runs` not yet in `results`."""
-        from tqdm import tqdm
-
         todo: dict[str, SimConfig] = {}
         for run in runs:
             key = cell_key(run)
             if key in self.results or key in todo:
                 continue
-            stored = _load(self.folder, run)
+            stored = self.store.load(run)
             if stored is None:
                 todo[key] = run
             else:
@@ -431,13 +377,13 @@ class _Cells:
             return
         wanted = sorted({run.speed_m_s for run in todo.values()} - set(self.families))
         self.families.update((speed, family) for (_, speed), family in
-                             self.executor.map_unordered(make_family,
+                             self.executor.map_unordered(speed_family,
                                                          [(self.subject, v) for v in wanted]))
         items = [(run, self.families[run.speed_m_s]) for run in todo.values()]
         with tqdm(total=len(items), unit="cell", desc=f"search ({stage})",
                   disable=not self.progress) as bar:
-            for (run, _), result in self.executor.map_unordered(run_cell, items):
-                _store(self.folder, run, result)
+            for (run, _), result in self.executor.map_unordered(_run_on_family, items):
+                self.store.store(run, result, f"{run.controller} {run.speed_m_s:g} m/s")
                 self.results[cell_key(run)] = result
                 self.ran += 1
                 bar.update()
@@ -451,13 +397,14 @@ def _outcome(config: SearchConfig, cells: _Cells,
         Point(c, v, g, d, stage, cells.results[cell_key(assist_on_config(config, c, v, g, d))],
               off_proxy[v])
         for (c, v, g, d), stage in stages.items())
-    return SearchOutcome(cells.folder, config, off, points, cells.ran, cells.skipped,
+    return SearchOutcome(cells.store.folder, config, off, points, cells.ran, cells.skipped,
                          time.perf_counter() - start)
 
 
 def run_search(config: SearchConfig, folder: str | Path, executor: Executor | None = None,
                progress: bool = True) -> SearchOutcome:
-    """Runs the search (the module docstring) into `folder`, resuming there.
+    """Runs the search (the module docstring) into `folder`, resuming there; its report is
+    `exosim.runs.search_report.write_report` of the outcome.
 
     Args:
         executor: where runs go (default `LocalExecutor()`: one process per core); each speed's
@@ -469,10 +416,9 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
     """
     start = time.perf_counter()
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"--out {folder} is a file; give a folder")
+    check_out_folder(folder)
     write_json_atomic(folder / CONFIG_FILE, config.to_dict())
-    cells = _Cells(folder, config.subject, executor or LocalExecutor(), progress, {})
+    cells = _Cells(CellStore(folder), config.subject, executor or LocalExecutor(), progress, {})
     stages: dict[tuple[str, float, float, float], str] = {}
     for controller in config.controllers:
         for speed in config.speeds_m_s:
@@ -498,8 +444,4 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
                         stages[key] = "refine"
                         new.append(assist_on_config(config, *key))
         cells.run(new, f"refine {round_}")
-    from exosim.assistance_report import write_report
-
-    outcome = replace(_outcome(config, cells, stages, start), wall_s=time.perf_counter() - start)
-    write_report(outcome)
-    return outcome
+    return _outcome(config, cells, stages, start)

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from exosim.io import write_figure_atomic, write_text_atomic
+from exosim.files import write_figure_atomic, write_text_atomic
+from exosim.runs.cells import CYCLE_BINS
+from exosim.runs.sweep import SweepOutcome
 from exosim.sim import CONDITIONS
-from exosim.sweep import CYCLE_BINS, SweepOutcome
 
 STUDY_CHANGES_PCT = {("assist-on", "assist-off"): -20.5, ("assist-on", "no-exo"): -10.5,
                      ("assist-off", "no-exo"): 12.5}

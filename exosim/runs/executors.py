@@ -1,8 +1,9 @@
-"""Where a sweep's cells run: a local process pool or Ray tasks.
+"""Where the cells of a sweep or search run: a local process pool or Ray tasks.
 
 An executor maps a picklable function over items and yields `(item, result)` pairs as they
-finish, in any order. The caller (`exosim.sweep`) writes every result itself, so nothing needs a
-shared file system: Ray workers on other machines only return their results.
+finish, in any order. The caller (`exosim.runs.sweep`, `exosim.runs.search`) writes every result
+itself, so nothing needs a shared file system: Ray workers on other machines only return their
+results.
 
 - `LocalExecutor(workers)`: one spawned process per worker, one BLAS thread each
   (`exosim.parallel`), also for one worker: multi-threaded BLAS gives results that differ in

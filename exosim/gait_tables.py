@@ -28,14 +28,10 @@ from __future__ import annotations
 import numpy as np
 
 from exosim.dynamics import IDResult
-from exosim.metabolics import metabolic_proxies
+from exosim.metabolics import PROXY_JOINTS, metabolic_proxies
 from exosim.model import SIDES
 from exosim.strides import DEFAULT_POINTS, mean_sd, normalise, stride_windows
 from exosim.trajectory import COORDINATES, PELVIS_TRANSLATION, Trajectory
-
-PROXY_JOINTS = tuple(f"{joint}_{side}" for side in SIDES
-                     for joint in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion"))
-"""Joints of the summary's metabolic proxy: sagittal hips, knees and ankles of both legs."""
 
 
 def _name(coordinate: str, quantity: str, unit: str) -> str:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from exosim.io import Kinematics, read_kinematics, read_opensim_table
+from exosim.measured import trajectory_from_kinematics
 from exosim.model import FOOT_CONTACTS, SIDES, build
-from exosim.recorded import trajectory_from_kinematics
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES
 

@@ -20,9 +20,9 @@ from matplotlib.patches import Patch
 
 from exosim import reference
 from exosim.dynamics import IDResult
-from exosim.io import write_figure_atomic
+from exosim.files import write_figure_atomic
+from exosim.gait_tables import gait_columns
 from exosim.strides import DEFAULT_POINTS, mean_sd, normalise, stride_windows
-from exosim.tables import gait_columns
 from exosim.trajectory import Trajectory
 
 # (title, unit, normative variable, CSV column, factor from the column's unit to the shown one)

@@ -1,35 +1,30 @@
 """Speed sweeps: every subject × speed × condition cell of one controller, resumable.
 
 A `SweepConfig` expands into cells (`Cell`: one closed-loop run of `exosim.sim.simulate`).
-`run_sweep` runs the cells not yet done on an executor (`exosim.executors`: a local process pool
-or Ray tasks) and writes, in the output folder:
+`run_sweep` runs the cells not yet done on an executor (`exosim.runs.executors`: a local process
+pool or Ray tasks) and writes, in the output folder:
 
 | path | what |
 |---|---|
 | `sweep.json` | the sweep's config; a folder holding another sweep's is refused |
-| `cells/<key>.json` | one finished cell (`CellResult`); `key` hashes the run's config |
+| `cells/<key>.json` | one finished cell (`exosim.runs.cells`) |
 | `results.csv`, `results.parquet` | one row per finished cell, in cell order (`row_columns`) |
 | `recordings/<cell>.rrd` | with `record=True`: each cell's Rerun recording (`exosim.recording`) |
-| `summary.md`, `*.png` | the proxy reductions and plots (`exosim.sweep_report`) |
+| `summary.md`, `*.png` | the proxy reductions and plots (`exosim.runs.sweep_report.write_report`) |
 
 The cells of one person and speed are one task (`run_group`: one gait-cycle synthesis for all).
 Every file is written atomically, each cell's by the calling process as soon as its task returns
 (Ray workers on other machines need no shared file system), and `results.csv` is rebuilt after
 every task, so a killed sweep loses at most the tasks that were running. Restarted with the same
-config it skips the finished cells: status "ok", or "failed" (a physics failure of the
-simulation, which would only repeat); cells that raised (status "error", e.g. a missing weights
-file) run again. Changing the simulation code does not change the keys: use a new folder then.
+config it skips the finished cells (`exosim.runs.cells.CellStore`).
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import math
-import tempfile
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from functools import cached_property
@@ -37,30 +32,41 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import pyarrow as pa
+import pyarrow.csv
+import pyarrow.parquet
+from tqdm import tqdm
 
+from exosim.cohort import sample_cohort
 from exosim.control import available_controllers, make_controller
-from exosim.executors import Executor, LocalExecutor
-from exosim.grids import DECIMALS, parse_values
-from exosim.io import write_bytes_atomic, write_json_atomic
+from exosim.files import write_bytes_atomic, write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
-from exosim.provenance import run_digest
-from exosim.sim import CONDITIONS, METRIC_KEYS, SimConfig, SimResult
+from exosim.runs.cells import (
+    NO_CONTROLLER,
+    CellResult,
+    CellStore,
+    cell_key,
+    check_out_folder,
+    check_seconds,
+    check_speeds,
+    error_result,
+    run_cell,
+    speed_family,
+)
+from exosim.runs.executors import Executor, LocalExecutor
+from exosim.runs.grids import parse_values
+from exosim.sim import CONDITIONS, METRIC_KEYS, SimConfig
+from exosim.sim.config import ASSIST_ON
 from exosim.subject import DEFAULT_SUBJECT, Subject
 
 FORMAT = "exosim-sweep"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 CONFIG_FILE = "sweep.json"
-CELLS_DIR = "cells"
 RECORDINGS_DIR = "recordings"
-NO_CONTROLLER = "none"
-"""The controller column of no-exo and assist-off cells."""
 DEFAULT_SPEEDS = "0.5:1.85:0.05"
 DEFAULT_SECONDS = 30.0
 """Per cell, s: 26 complete strides after the settling time at 1.25 m/s (14 at 0.5, 32 at 1.85),
 and the default sweep in about a minute on 2 idle cores (see the README)."""
-CYCLE_BINS = 50
-"""Bins of the gait-cycle mean assistance torque (2 % of the cycle each)."""
 HEADLINE_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_stride",
                     "peak_assist_stance_nm", "peak_assist_swing_nm", "moment_rmse_nm_per_kg",
                     "support_force_rms_bw", "tracking_rms_deg", "n_strides")
@@ -68,13 +74,12 @@ HEADLINE_METRICS = ("metabolic_proxy_w_per_kg", "hip_positive_work_j_per_kg_per_
 SUBJECT_FILE_COLUMNS = ("name", "height_m", "mass_kg", "sex", "seed")
 """Columns of a subjects CSV: height_m and mass_kg required; name (default: the row's label),
 sex (default male) and seed (gait style, default 0) optional."""
-_FINISHED = ("ok", "failed")
 
 
 # --- parsing the command's arguments ------------------------------------------------------------
 def parse_speeds(text: str) -> tuple[float, ...]:
     """Speeds, m/s, in the order given, from "start:stop:step" and/or comma-separated values
-    (`exosim.grids.parse_values`), each in [0.5, 1.85]; ValueError naming the bad item."""
+    (`exosim.runs.grids.parse_values`), each in [0.5, 1.85]; ValueError naming the bad item."""
     return parse_values(text, "--speeds", "m/s", SPEED_RANGE_M_S, example=DEFAULT_SPEEDS)
 
 
@@ -114,8 +119,6 @@ def resolve_subjects(spec: str) -> tuple[Subject, ...]:
     if spec == "default":
         return (DEFAULT_SUBJECT,)
     if spec == "study":
-        from exosim.cohort import sample_cohort
-
         return tuple(sample_cohort())
     if not Path(spec).is_file():
         raise ValueError(f"--subjects {spec!r} is not 'default', 'study' or an existing CSV file")
@@ -150,12 +153,9 @@ class Cell:
 
     @cached_property
     def key(self) -> str:
-        """16 hex digits of the SHA-256 of the run's config and the code that runs it
-        (`exosim.provenance.run_digest`): the cell's file name (computed once: building the
-        config looks up the controller registry)."""
-        text = json.dumps({"format_version": FORMAT_VERSION, "run": self.sim_config().to_dict(),
-                           "code": run_digest()}, sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        """The run's cell key (`exosim.runs.cells.cell_key`; computed once: building the config
+        looks up the controller registry)."""
+        return cell_key(self.sim_config())
 
     @property
     def label(self) -> str:
@@ -189,28 +189,20 @@ class SweepConfig:
             if not values or len(set(keys)) < len(keys):
                 raise ValueError(f"SweepConfig.{name} = {keys!r} must be non-empty and distinct")
         object.__setattr__(self, "speeds_m_s",
-                           tuple(round(float(v), DECIMALS) for v in self.speeds_m_s))
-        low, high = SPEED_RANGE_M_S
-        bad = [v for v in self.speeds_m_s if not low <= v <= high]
-        if bad:
-            raise ValueError(f"SweepConfig.speeds_m_s: {bad} outside [{low}, {high}] m/s")
+                           check_speeds("SweepConfig.speeds_m_s", self.speeds_m_s))
         unknown = [c for c in self.conditions if c not in CONDITIONS]
         if unknown:
             raise ValueError(f"SweepConfig.conditions: {unknown} not in {CONDITIONS}")
         if self.controller not in available_controllers():
             raise ValueError(f"SweepConfig.controller = {self.controller!r} is not registered; "
                              f"available: {', '.join(available_controllers())}")
-        settle_s = SimConfig.settle_s
-        if not self.seconds > settle_s:  # also rejects NaN
-            raise ValueError(f"SweepConfig.seconds = {self.seconds!r} s must exceed the "
-                             f"simulation's settling time, {settle_s:g} s")
-        object.__setattr__(self, "seconds", float(self.seconds))
+        object.__setattr__(self, "seconds", check_seconds("SweepConfig.seconds", self.seconds))
 
     @property
     def cells(self) -> tuple[Cell, ...]:
         """Subject by subject, speed by speed, condition by condition."""
         return tuple(Cell(subject, speed, condition,
-                          self.controller if condition == "assist-on" else NO_CONTROLLER,
+                          self.controller if condition == ASSIST_ON else NO_CONTROLLER,
                           self.seconds)
                      for subject in self.subjects for speed in self.speeds_m_s
                      for condition in self.conditions)
@@ -223,113 +215,29 @@ class SweepConfig:
                 "controller": self.controller, "seconds": self.seconds}
 
 
-# --- one cell ------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class CellResult:
-    """What a cell's run gave.
-
-    Attributes:
-        status: "ok" or "failed" (the simulation's), or "error" (it raised; see `error`).
-        error: why it failed or raised, "" when ok.
-        wall_s: wall-clock time of the cell, s.
-        metrics: `exosim.sim.METRIC_KEYS`, NaN where undefined.
-        assist_cycle_nm: (CYCLE_BINS,) mean applied exo torque over the gait cycle (both legs,
-            each at its own phase, after the settling time), Nm; NaN where no sample fell.
-        recording: the cell's `.rrd` file, when asked for; not stored in the cell's JSON.
-    """
-
-    status: str
-    error: str
-    wall_s: float
-    metrics: dict[str, float]
-    assist_cycle_nm: np.ndarray
-    recording: bytes | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        def number(value: float) -> float | None:
-            return float(value) if math.isfinite(value) else None
-
-        return {"status": self.status, "error": self.error, "wall_s": self.wall_s,
-                "metrics": {k: number(v) for k, v in self.metrics.items()},
-                "assist_cycle_nm": [number(v) for v in self.assist_cycle_nm]}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CellResult:
-        def number(value: float | None) -> float:
-            return math.nan if value is None else float(value)
-
-        return cls(status=data["status"], error=data["error"], wall_s=float(data["wall_s"]),
-                   metrics={k: number(v) for k, v in data["metrics"].items()},
-                   assist_cycle_nm=np.array([number(v) for v in data["assist_cycle_nm"]]))
-
-
-def gait_cycle_mean(values: np.ndarray, phase: np.ndarray, bins: int = CYCLE_BINS,
-                    ) -> np.ndarray:
-    """Mean of `values` (T, 2) over the gait cycle, both legs pooled, each leg binned by its own
-    `phase` (T, 2), cycles (NaN: no phase); (bins,), NaN for an empty bin."""
-    valid = np.isfinite(phase)
-    index = np.minimum((np.mod(phase[valid], 1.0) * bins).astype(int), bins - 1)
-    sums = np.bincount(index, weights=values[valid], minlength=bins)
-    counts = np.bincount(index, minlength=bins)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(counts > 0, sums / counts, np.nan)
-
-
-def cell_result(result: SimResult, wall_s: float, record: bool) -> CellResult:
-    keep = result.time_s >= result.config.settle_s
-    recording = None
-    if record and len(result.time_s) >= 2:
-        from exosim.recording import record as write_recording
-
-        with tempfile.TemporaryDirectory() as folder:
-            recording = write_recording(result, Path(folder) / "cell.rrd").read_bytes()
-    return CellResult(result.status, result.error, wall_s, dict(result.metrics),
-                      gait_cycle_mean(result.exo_torque_nm[keep], result.phase[keep]), recording)
-
-
-def error_result(error: Exception, wall_s: float) -> CellResult:
-    where = traceback.extract_tb(error.__traceback__)[-1]
-    return CellResult("error", f"{type(error).__name__}: {error} ({Path(where.filename).name}:"
-                               f"{where.lineno})", wall_s,
-                      dict.fromkeys(METRIC_KEYS, math.nan), np.full(CYCLE_BINS, np.nan))
-
-
+# --- one task ---------------------------------------------------------------------------------
 def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult, ...]:
     """Simulates cells of one person and speed (and records them if `record`), with one
     synthesis of their reference gait (`exosim.gait.gait_family`, about 1 s, the larger part
     of a short cell's cost). An exception becomes status "error" (of every cell, if the gait
     synthesis raised). Each cell's `wall_s` includes its share of the synthesis."""
-    from exosim.gait import family_speeds, gait_family
-    from exosim.protocols import make_protocol
-    from exosim.sim import simulate
-
     first = cells[0]
-    assert all((c.subject, c.speed_m_s, c.seconds) == (first.subject, first.speed_m_s,
-                                                       first.seconds) for c in cells)
+    assert all((c.subject, c.speed_m_s) == (first.subject, first.speed_m_s) for c in cells)
     start = time.perf_counter()
     try:
-        protocol = make_protocol("constant", speed_m_s=first.speed_m_s, duration_s=first.seconds)
-        family = gait_family(first.subject, family_speeds(protocol))
+        family = speed_family((first.subject, first.speed_m_s))
     except Exception as error:  # recorded with the cells; the sweep goes on
         return tuple(error_result(error, (time.perf_counter() - start) / len(cells))
                      for _ in cells)
     share = (time.perf_counter() - start) / len(cells)
-    results = []
-    for cell in cells:
-        begin = time.perf_counter()
-        try:
-            result = simulate(cell.sim_config(), family=family)
-            results.append(cell_result(result, share + time.perf_counter() - begin, record))
-        except Exception as error:
-            results.append(error_result(error, share + time.perf_counter() - begin))
-    return tuple(results)
+    return tuple(replace(result, wall_s=share + result.wall_s)
+                 for result in (run_cell(cell.sim_config(), family, record) for cell in cells))
 
 
 # --- the output folder ---------------------------------------------------------------------------
 def _check_folder(folder: Path, config: SweepConfig) -> None:
     """Check that `folder` is missing, empty or holds this sweep; nothing is written."""
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"--out {folder} is a file; give a folder")
+    check_out_folder(folder)
     path = folder / CONFIG_FILE
     wanted = config.to_dict()
     if path.exists():
@@ -349,31 +257,14 @@ def _check_folder(folder: Path, config: SweepConfig) -> None:
                          f"nothing was changed: give a new or empty --out")
 
 
-def _cell_path(folder: Path, cell: Cell) -> Path:
-    return folder / CELLS_DIR / f"{cell.key}.json"
-
-
 def _recording_path(folder: Path, cell: Cell) -> Path:
     return folder / RECORDINGS_DIR / f"{cell.label}.rrd"
 
 
-def _load_cell(folder: Path, cell: Cell) -> CellResult | None:
-    """The stored result of `cell`, or None when missing, unreadable or of another run."""
-    try:
-        data = json.loads(_cell_path(folder, cell).read_text(encoding="utf-8"))
-        if data["key"] != cell.key or data["run"] != cell.sim_config().to_dict():
-            return None
-        return CellResult.from_dict(data["result"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def _store_cell(folder: Path, cell: Cell, result: CellResult) -> None:
+def _store_cell(store: CellStore, cell: Cell, result: CellResult) -> None:
     if result.recording is not None:
-        write_bytes_atomic(_recording_path(folder, cell), result.recording)
-    write_json_atomic(_cell_path(folder, cell), {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "key": cell.key, "label": cell.label,
-        "run": cell.sim_config().to_dict(), "result": result.to_dict()})
+        write_bytes_atomic(_recording_path(store.folder, cell), result.recording)
+    store.store(cell.sim_config(), result, cell.label)
 
 
 def row_columns() -> tuple[str, ...]:
@@ -396,10 +287,6 @@ def result_row(cell: Cell, result: CellResult) -> dict[str, Any]:
 
 def _write_tables(folder: Path, rows: list[dict[str, Any]], parquet: bool) -> None:
     """results.csv (and results.parquet) of `rows`, atomically."""
-    import pyarrow as pa
-    import pyarrow.csv
-    import pyarrow.parquet
-
     names = row_columns()
     columns = {name: [row[name] for row in rows] for name in names}
     text = {"subject", "sex", "condition", "controller", "status", "error", "cell"}
@@ -462,17 +349,17 @@ def _run_task(task: tuple[Callable[..., tuple[CellResult, ...]], tuple[Cell, ...
 
 
 def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None = None,
-              record: bool | tuple[float, ...] = False, report: bool = True,
-              progress: bool = True,
+              record: bool | tuple[float, ...] = False, progress: bool = True,
               group_fn: Callable[[tuple[Cell, ...]], tuple[CellResult, ...]] = run_group,
               ) -> SweepOutcome:
-    """Runs the cells of `config` not yet finished in `folder` (see the module docstring).
+    """Runs the cells of `config` not yet finished in `folder` (see the module docstring) and
+    writes results.csv and results.parquet; `exosim.runs.sweep_report.write_report` of the
+    outcome writes the summary and plots.
 
     Args:
         executor: where cells run (default `LocalExecutor()`: one process per core).
         record: also write the Rerun recording of each cell (True) or of the cells at these
             speeds, m/s (cells asked for without a recording run again).
-        report: write results.parquet, summary.md and the plots at the end.
         progress: a progress bar with ETA, one step per cell.
         group_fn: runs the unfinished cells of one person and speed, one task each
             (`run_group`; picklable for process and Ray workers; tests pass fakes).
@@ -481,22 +368,21 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
         ValueError: `folder` holds another sweep or other files (nothing is changed), or the
             assist-on controller cannot be built (e.g. its weights file is missing).
     """
-    from tqdm import tqdm
-
     start = time.perf_counter()
     folder = Path(folder)
     _check_folder(folder, config)
+    store = CellStore(folder)
     cells = config.cells
     recorded = _recorded_speeds(config, record)
     results: dict[Cell, CellResult] = {}
     for cell in cells:
-        stored = _load_cell(folder, cell)
-        if stored is not None and stored.status in _FINISHED and (
-                cell.speed_m_s not in recorded or _recording_path(folder, cell).exists()):
+        stored = store.load(cell.sim_config())
+        if stored is not None and (cell.speed_m_s not in recorded
+                                   or _recording_path(folder, cell).exists()):
             results[cell] = stored
     todo = [cell for cell in cells if cell not in results]
     skipped = len(results)
-    if todo and "assist-on" in config.conditions:
+    if todo and ASSIST_ON in config.conditions:
         try:  # fails here rather than in every cell
             make_controller(config.controller)
         except Exception as error:
@@ -518,17 +404,13 @@ def run_sweep(config: SweepConfig, folder: str | Path, executor: Executor | None
             if not (folder / CONFIG_FILE).exists():  # with the first results: an executor that
                 write_json_atomic(folder / CONFIG_FILE, config.to_dict())  # fails leaves no trace
             for cell, result in zip(group, group_results, strict=True):
-                _store_cell(folder, cell, result)
+                _store_cell(store, cell, result)
                 results[cell] = result
             _write_tables(folder, [result_row(c, r) for c, r in ordered().items()],
                           parquet=False)
             bar.update(len(group))
             bar.set_postfix_str(f"{group[0].subject.label} {group[0].speed_m_s:.2f} m/s")
     outcome = SweepOutcome(folder, config, len(todo), skipped, ordered(), 0.0)
-    _write_tables(folder, outcome.rows, parquet=report)
-    if report:
-        from exosim.sweep_report import write_report
-
-        write_report(outcome)
+    _write_tables(folder, outcome.rows, parquet=True)
     return replace(outcome, wall_s=time.perf_counter() - start)
 

@@ -1,0 +1,111 @@
+"""Files written atomically: each appears complete or not at all.
+
+Every writer goes through a temporary file in the target's folder (created if missing), synced,
+then renamed over the target with `os.replace`; an existing file stays intact if anything fails.
+Files get mode 0o644. Long runs (sweeps, searches, datasets, training) write every result this
+way, so an interrupted run loses nothing it had finished.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+
+def _write_atomic(path: str | os.PathLike[str], write: Callable[[IO], None],
+                  binary: bool = False) -> None:
+    """Write through a temporary file in the target's folder (created if missing), then
+    `os.replace` it into place; `write` receives the open file (text, or bytes if `binary`)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        mode = {"mode": "wb"} if binary else {"mode": "w", "encoding": "utf-8", "newline": ""}
+        with os.fdopen(fd, **mode) as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(temporary, 0o644)  # mkstemp creates 0o600
+        os.replace(temporary, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def write_csv_atomic(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
+                     float_format: str = "%.6g") -> None:
+    """Write `columns` as a CSV (names on the first line, then one row per sample).
+
+    The file appears complete or not at all: it is written to a temporary file in the same folder,
+    synced, then renamed over `path` (an existing file stays intact if anything fails). Mode 0o644.
+    `float_format` applies to every value: the default `%.6g` keeps 6 significant digits, too few
+    for e.g. the time of a long high-rate record (use `%.9g` there).
+
+    Raises:
+        ValueError: no columns, a name that is empty or holds `,`, `"` or a line break, a column
+            that is not 1-D and numeric, or columns of different lengths.
+    """
+    if not columns:
+        raise ValueError(f"{path}: no columns to write")
+    arrays = {}
+    for name, values in columns.items():
+        if not name or any(char in name for char in ',"\r\n'):
+            raise ValueError(f"{path}: column name {name!r} must be non-empty without , \" or "
+                             f"line breaks")
+        array = np.asarray(values)
+        if array.ndim != 1 or not (np.issubdtype(array.dtype, np.number)
+                                   or array.dtype == bool):
+            raise ValueError(f"{path}: column {name!r} has shape {array.shape} and dtype "
+                             f"{array.dtype}; must be 1-D numeric")
+        arrays[name] = array
+    lengths = {name: len(array) for name, array in arrays.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"{path}: columns differ in length: {lengths}")
+    table = np.column_stack(list(arrays.values()))
+
+    def write(handle: IO[str]) -> None:
+        handle.write(",".join(arrays) + "\n")
+        np.savetxt(handle, table, fmt=float_format, delimiter=",")
+
+    _write_atomic(path, write)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
+    """Write `obj` as indented JSON, atomically as `write_csv_atomic` does.
+
+    NumPy arrays and scalars become lists and numbers. NaN and inf are refused (strict JSON).
+
+    Raises:
+        ValueError: for NaN or inf; TypeError for an object JSON cannot hold. Nothing is written.
+    """
+    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False,
+                                       default=_json_default) + "\n")
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """Write `text` to `path` atomically, as `write_csv_atomic` does."""
+    _write_atomic(path, lambda handle: handle.write(text))
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write `data` to `path` atomically, as `write_csv_atomic` does."""
+    _write_atomic(path, lambda handle: handle.write(data), binary=True)
+
+
+def write_figure_atomic(path: str | os.PathLike[str], figure: Any) -> None:
+    """Save a matplotlib `figure` as PNG to `path` atomically."""
+    _write_atomic(path, lambda handle: figure.savefig(handle, format="png"), binary=True)
