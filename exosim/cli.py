@@ -31,7 +31,14 @@ from exosim.io import read_kinematics
 from exosim.measured import trajectory_from_kinematics
 from exosim.metabolics import PROXY_JOINTS
 from exosim.model import SIDES, build, standing_summary
-from exosim.protocols import PROTOCOLS, SPEED_RANGE_M_S, SpeedProfile, make_protocol, start_stop
+from exosim.protocols import (
+    FIXED_PROTOCOLS,
+    PROTOCOLS,
+    SPEED_RANGE_M_S,
+    SpeedProfile,
+    make_protocol,
+    start_stop,
+)
 from exosim.recording import check_path, record
 from exosim.runs import search_report, sweep_report
 from exosim.runs.executors import EXECUTORS, make_executor
@@ -145,13 +152,14 @@ def _gait_protocol(args: argparse.Namespace) -> SpeedProfile:
             raise ValueError(f"{path} is a folder; give a file name")
     if args.plot is not None and args.plot.resolve() == args.out.resolve():
         raise ValueError(f"--plot and --out are both {args.out}; give two files")
-    ignored = {"study": ("--speed", "--seconds"), "start-stop": ("--seconds",)}
+    ignored = {"study": ("--speed", "--seconds"), "short": ("--speed", "--seconds"),
+               "start-stop": ("--seconds",)}
     for option in ignored.get(args.protocol, ()):
         if getattr(args, option[2:]) is not None:
             print(f"exosim gait: warning: {option} is ignored by --protocol {args.protocol}",
                   file=sys.stderr)
-    if args.protocol == "study":
-        return make_protocol("study")
+    if args.protocol in FIXED_PROTOCOLS:
+        return make_protocol(args.protocol)
     if args.protocol == "start-stop":
         return start_stop(speed)
     return make_protocol("constant", speed_m_s=speed, duration_s=seconds)
@@ -557,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "plus the t-SNE subject split (training.splits).")
     dataset.add_argument("--out", type=Path, required=True, help="dataset folder")
     dataset.add_argument("--subjects", type=int, default=20, help="number of people (>= 2)")
-    dataset.add_argument("--protocol", choices=("study", "short"), default="study",
+    dataset.add_argument("--protocol", choices=FIXED_PROTOCOLS, default=FIXED_PROTOCOLS[0],
                          help="study: 28 speeds x 30 s; short: 3 speeds x 10 s (quick runs)")
     dataset.add_argument("--seed", type=int, default=0, help="seed of cohort, styles and split")
     dataset.add_argument("--workers", type=int, help="processes (default: one per core)")

@@ -32,7 +32,9 @@ from exosim.smooth import smoothstep_curvature, smoothstep_integral, smoothstep_
 
 SPEED_RANGE_M_S = (0.5, 1.85)
 DEFAULT_RAMP_S = 3.0
-PROTOCOLS = ("constant", "study", "start-stop")
+PROTOCOLS = ("constant", "study", "start-stop", "short")
+FIXED_PROTOCOLS = ("study", "short")
+"""Protocols whose speeds and durations are fixed (speed and duration options do not apply)."""
 
 _STUDY_FIRST_TRIAL_M_S = (0.50, 1.20, 1.55, 0.85)
 _STUDY_TRIALS = 7
@@ -40,6 +42,8 @@ _STUDY_STEP_M_S = 0.05
 STUDY_SPEEDS_M_S = tuple(round(v + _STUDY_STEP_M_S * trial, 2)
                          for trial in range(_STUDY_TRIALS) for v in _STUDY_FIRST_TRIAL_M_S)
 """The study's 28 hold speeds in the order they are run, m/s."""
+SHORT_SPEEDS_M_S = (0.8, 1.2, 1.6)
+"""The hold speeds of the "short" protocol (quick datasets and tests), m/s."""
 
 _MAKE_PROTOCOL_DEFAULTS = {"speed_m_s": 1.25, "duration_s": 10.0}
 
@@ -218,24 +222,31 @@ def start_stop(speed_m_s: float = 1.25, hold_s: float = 10.0, stand_s: float = 5
     return _chain("start-stop", (0.0, speed_m_s, 0.0), (stand_s, hold_s, stand_s), ramp_s)
 
 
+def short(hold_s: float = 10.0, ramp_s: float = 1.0) -> SpeedProfile:
+    """The 3 `SHORT_SPEEDS_M_S`, each held hold_s (s), joined by ramp_s (s) ramps: a quick
+    stand-in for the study's protocol (32 s by default)."""
+    _check_positive("short", "hold_s", hold_s)
+    return _chain("short", SHORT_SPEEDS_M_S, (hold_s,) * len(SHORT_SPEEDS_M_S), ramp_s)
+
+
 def make_protocol(name: str, *, speed_m_s: float = _MAKE_PROTOCOL_DEFAULTS["speed_m_s"],
                   duration_s: float = _MAKE_PROTOCOL_DEFAULTS["duration_s"]) -> SpeedProfile:
     """The protocol called `name` (one of PROTOCOLS).
 
     "constant": speed_m_s (m/s) for duration_s (s). "start-stop": `start_stop` with speed_m_s held
-    for duration_s. "study": `study()`, whose speeds and holds are fixed, so speed_m_s and
-    duration_s must be left at their defaults.
+    for duration_s. "study" and "short": `study()` and `short()`, whose speeds and holds are
+    fixed, so speed_m_s and duration_s must be left at their defaults.
     """
     if name == "constant":
         return constant(speed_m_s, duration_s)
     if name == "start-stop":
         return start_stop(speed_m_s, hold_s=duration_s)
-    if name == "study":
+    if name in FIXED_PROTOCOLS:
         given = {"speed_m_s": speed_m_s, "duration_s": duration_s}
         for field, value in given.items():
             if value != _MAKE_PROTOCOL_DEFAULTS[field]:
-                raise ValueError(f"make_protocol: {field} = {value!r} cannot be set for 'study' "
+                raise ValueError(f"make_protocol: {field} = {value!r} cannot be set for {name!r} "
                                  f"(its speeds and holds are fixed); leave it at "
                                  f"{_MAKE_PROTOCOL_DEFAULTS[field]!r}")
-        return study()
+        return study() if name == "study" else short()
     raise ValueError(f"make_protocol: unknown protocol {name!r}; allowed: {PROTOCOLS}")

@@ -20,6 +20,7 @@ from exosim import provenance
 from exosim.dynamics import inverse_dynamics
 from exosim.gait import reference_gait
 from exosim.model import build
+from exosim.protocols import SHORT_SPEEDS_M_S, make_protocol
 from exosim.sensors import differentiate
 from exosim.subject import BMI_RANGE_KG_PER_M2
 from training import splits, windows
@@ -27,13 +28,11 @@ from training.data import (
     FORMAT_VERSION,
     HIP_JOINTS,
     MANIFEST,
-    SHORT_SPEEDS_M_S,
     DatasetConfig,
     cohort,
     config_hash,
     generate,
     load,
-    make_protocol,
 )
 
 SMALL = DatasetConfig(n_subjects=3, n_male=2, seed=1, protocol="short", encoder_bits=12,

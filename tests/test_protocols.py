@@ -135,11 +135,13 @@ def test_any_time_shape_is_kept_and_matches_scalars():
 
 
 def test_make_protocol_builds_each_name():
-    assert set(PROTOCOLS) == {"constant", "study", "start-stop"}
+    assert set(PROTOCOLS) == {"constant", "study", "start-stop", "short"}
     assert make_protocol("constant", speed_m_s=0.9, duration_s=7.0).holds() == [(0.0, 7.0, 0.9)]
     assert make_protocol("start-stop", speed_m_s=1.0, duration_s=4.0).holds()[1] == (
         8.0, 12.0, 1.0)
     assert make_protocol("study").holds() == study().holds()
+    assert make_protocol("short").holds() == [(0.0, 10.0, 0.8), (11.0, 21.0, 1.2),
+                                              (22.0, 32.0, 1.6)]
 
 
 def test_profile_arrays_are_read_only():
@@ -167,7 +169,7 @@ BAD_CALLS = [
     (lambda: start_stop(hold_s=-1.0), r"hold_s = -1\.0 s must be positive"),
     (lambda: start_stop(stand_s=NAN), r"stand_s = nan s must be positive"),
     (lambda: make_protocol("walk"),
-     r"unknown protocol 'walk'; allowed: \('constant', 'study', 'start-stop'\)"),
+     r"unknown protocol 'walk'; allowed: \('constant', 'study', 'start-stop', 'short'\)"),
     (lambda: make_protocol("study", duration_s=60.0), r"duration_s = 60\.0 cannot be set"),
     (lambda: study().speed(-0.1), r"time -0\.1 s is outside \[0, 921\.0\] s"),
     (lambda: study().distance(np.array([1.0, 922.0])), r"time 922\.0 s is outside"),

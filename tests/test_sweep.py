@@ -143,8 +143,8 @@ def test_cell_keys_follow_the_code_that_runs_them(monkeypatch: pytest.MonkeyPatc
                          seconds=5.0)
     before = config.cells[0].key
     read = Path.read_bytes
-    for edited, changes in (("gmf.py", True), ("simulation.py", True), ("gmf_gru.safetensors", True),
-                            ("experiments.py", False)):
+    for edited, changes in (("gmf.py", True), ("simulation.py", True),
+                            ("gmf_gru.safetensors", True), ("experiments.py", False)):
         monkeypatch.setattr(Path, "read_bytes", lambda path, edited=edited: read(path) + (
             b"\nEDITED = 1\n" if path.name == edited else b""))
         provenance.digest.cache_clear()

@@ -74,7 +74,7 @@ from exosim.files import write_bytes_atomic, write_json_atomic
 from exosim.gait import reference_gait
 from exosim.model import build
 from exosim.parallel import single_threaded_workers
-from exosim.protocols import SpeedProfile, study
+from exosim.protocols import SpeedProfile, make_protocol
 from exosim.sensors import DERIVATIVE_CUTOFF_HZ, differentiate, encode
 from exosim.subject import HEIGHT_RANGE_M, MASS_RANGE_KG, Subject
 from training.windows import Recording
@@ -84,11 +84,10 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 SUBJECTS_DIR = "subjects"
 PROTOCOLS = ("study", "short")
+"""`exosim.protocols` protocols a dataset can walk."""
 HIP_JOINTS = ("hip_flexion_l", "hip_flexion_r")
 LABEL_FILTER_ORDER = 4
 """Total order of the zero-lag label filter (2nd order per pass)."""
-SHORT_SPEEDS_M_S = (0.8, 1.2, 1.6)
-SHORT_HOLD_S, SHORT_RAMP_S = 10.0, 1.0
 _ARRAYS = {"time_s": (1, np.float64), "speed_m_s": (1, np.float64),
            "kinematics": (len(CHANNELS), np.float32), "moment_nm_per_kg": (2, np.float32),
            "heel_strike": (2, np.bool_), "segments": (2, np.int64)}
@@ -111,7 +110,7 @@ class DatasetConfig:
         encoder_noise_rad: SD of the white encoder noise, rad (`ExoSpec.encoder_noise_rad`).
         label_cutoff_hz: cut-off of the zero-lag Butterworth that smooths the moments, Hz.
         protocol: "study" (`exosim.protocols.study()`: 28 holds of 30 s, 921 s) or "short"
-            (a quick/test option: `SHORT_SPEEDS_M_S` held `SHORT_HOLD_S` each, 32 s; its cost
+            (a quick/test option: `exosim.protocols.short`, 3 speeds, 32 s; its cost
             is its three gait-cycle syntheses, ~4 s a subject).
         hold_only: keep only the steady holds (see the module docstring), else the whole walk.
     """
@@ -187,18 +186,6 @@ def cohort(config: DatasetConfig) -> list[Subject]:
                          height_mean_m=config.height_mean_m, height_sd_m=config.height_sd_m,
                          mass_mean_kg=config.mass_mean_kg, mass_sd_kg=config.mass_sd_kg,
                          seed=config.seed)
-
-
-def make_protocol(name: str) -> SpeedProfile:
-    """The protocol of `DatasetConfig.protocol`."""
-    if name == "study":
-        return study()
-    if name != "short":
-        raise ValueError(f"unknown protocol {name!r}; allowed: {PROTOCOLS}")
-    segment = SHORT_HOLD_S + SHORT_RAMP_S
-    knots = np.concatenate(([0.0], SHORT_HOLD_S + segment * np.arange(len(SHORT_SPEEDS_M_S) - 1)))
-    return SpeedProfile(knots, np.array(SHORT_SPEEDS_M_S), SHORT_RAMP_S,
-                        SHORT_HOLD_S + segment * (len(SHORT_SPEEDS_M_S) - 1), "short")
 
 
 def smooth_labels(moment: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:

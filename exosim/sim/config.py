@@ -27,7 +27,7 @@ class SimConfig:
 
     Attributes:
         subject: the person (its seed also picks the gait style).
-        protocol: "constant", "study" or "start-stop" (`exosim.protocols.make_protocol`).
+        protocol: "constant", "study", "start-stop" or "short" (`exosim.protocols.make_protocol`).
         speed_m_s: belt speed of "constant" and the held speed of "start-stop", m/s.
         seconds: duration of "constant" (and the hold of "start-stop"), s.
         condition: "no-exo", "assist-off" (exo worn, zero command) or "assist-on".

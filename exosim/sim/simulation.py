@@ -61,7 +61,7 @@ from exosim.dynamics import inverse_dynamics
 from exosim.gait import GaitFamily, family_speeds, reference_gait
 from exosim.metabolics import PROXY_JOINTS
 from exosim.model import HINGE_JOINTS, HIP_COLUMNS, G, build
-from exosim.protocols import SpeedProfile, make_protocol
+from exosim.protocols import FIXED_PROTOCOLS, SpeedProfile, make_protocol
 from exosim.sensors import Encoder
 from exosim.sim.config import ASSIST_OFF, SimConfig
 from exosim.sim.metrics import METRIC_KEYS, run_metrics
@@ -104,8 +104,8 @@ def _rotation_vectors(quaternions: np.ndarray) -> np.ndarray:
 
 def _protocol(config: SimConfig) -> SpeedProfile:
     """The belt-speed schedule of `config` (`exosim.protocols.make_protocol`)."""
-    if config.protocol == "study":
-        return make_protocol("study")
+    if config.protocol in FIXED_PROTOCOLS:
+        return make_protocol(config.protocol)
     return make_protocol(config.protocol, speed_m_s=config.speed_m_s, duration_s=config.seconds)
 
 
