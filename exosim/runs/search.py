@@ -40,18 +40,8 @@ from tqdm import tqdm
 from exosim.control import make_controller
 from exosim.files import write_json_atomic
 from exosim.gait import GaitFamily
-from exosim.runs import grids
-from exosim.runs.cells import (
-    NO_CONTROLLER,
-    CellResult,
-    CellStore,
-    cell_key,
-    check_out_folder,
-    check_seconds,
-    check_speeds,
-    run_cell,
-    speed_family,
-)
+from exosim.runs import cells, grids
+from exosim.runs.cells import CellResult, cell_key
 from exosim.runs.executors import Executor, LocalExecutor
 from exosim.runs.grids import DECIMALS
 from exosim.sim import SimConfig
@@ -177,8 +167,9 @@ class SearchConfig:
             raise ValueError(f"SearchConfig.controllers: {unknown} cannot be searched; allowed: "
                              f"{', '.join(SPACES)}")
         object.__setattr__(self, "speeds_m_s",
-                           check_speeds("SearchConfig.speeds_m_s", self.speeds_m_s))
-        object.__setattr__(self, "seconds", check_seconds("SearchConfig.seconds", self.seconds))
+                           cells.check_speeds("SearchConfig.speeds_m_s", self.speeds_m_s))
+        object.__setattr__(self, "seconds",
+                           cells.check_seconds("SearchConfig.seconds", self.seconds))
         if isinstance(self.refine, bool) or not isinstance(self.refine, int) or self.refine < 0:
             raise ValueError(f"SearchConfig.refine = {self.refine!r} must be an integer >= 0")
         for name in _GRID_FIELDS:
@@ -231,7 +222,7 @@ class SearchConfig:
 def assist_off_config(config: SearchConfig, speed_m_s: float) -> SimConfig:
     """The assist-off run every assist-on point at `speed_m_s` is compared with."""
     return SimConfig(subject=config.subject, speed_m_s=speed_m_s, seconds=config.seconds,
-                     condition=ASSIST_OFF, controller=NO_CONTROLLER, seed=config.seed)
+                     condition=ASSIST_OFF, controller=cells.NO_CONTROLLER, seed=config.seed)
 
 
 def assist_on_config(config: SearchConfig, controller: str, speed_m_s: float, gain: float,
@@ -274,8 +265,8 @@ def _step(values: tuple[float, ...]) -> float:
 
 
 def _run_on_family(item: tuple[SimConfig, GaitFamily]) -> CellResult:
-    """One executor task: `run_cell` of (run, its speed's family)."""
-    return run_cell(*item)
+    """One executor task: `cells.run_cell` of (run, its speed's family)."""
+    return cells.run_cell(*item)
 
 
 # --- results ----------------------------------------------------------------------------------
@@ -351,7 +342,7 @@ class SearchOutcome:
 class _Cells:
     """The search's runs so far, by cell key, and how many ran or were found."""
 
-    store: CellStore
+    store: cells.CellStore
     subject: Subject
     executor: Executor
     progress: bool
@@ -377,7 +368,7 @@ class _Cells:
             return
         wanted = sorted({run.speed_m_s for run in todo.values()} - set(self.families))
         self.families.update((speed, family) for (_, speed), family in
-                             self.executor.map_unordered(speed_family,
+                             self.executor.map_unordered(cells.speed_family,
                                                          [(self.subject, v) for v in wanted]))
         items = [(run, self.families[run.speed_m_s]) for run in todo.values()]
         with tqdm(total=len(items), unit="cell", desc=f"search ({stage})",
@@ -389,15 +380,15 @@ class _Cells:
                 bar.update()
 
 
-def _outcome(config: SearchConfig, cells: _Cells,
+def _outcome(config: SearchConfig, found: _Cells,
              stages: dict[tuple[str, float, float, float], str], start: float) -> SearchOutcome:
-    off = {v: cells.results[cell_key(assist_off_config(config, v))] for v in config.speeds_m_s}
+    off = {v: found.results[cell_key(assist_off_config(config, v))] for v in config.speeds_m_s}
     off_proxy = {v: r.metrics[PROXY] if r.status == "ok" else math.nan for v, r in off.items()}
     points = tuple(
-        Point(c, v, g, d, stage, cells.results[cell_key(assist_on_config(config, c, v, g, d))],
+        Point(c, v, g, d, stage, found.results[cell_key(assist_on_config(config, c, v, g, d))],
               off_proxy[v])
         for (c, v, g, d), stage in stages.items())
-    return SearchOutcome(cells.store.folder, config, off, points, cells.ran, cells.skipped,
+    return SearchOutcome(found.store.folder, config, off, points, found.ran, found.skipped,
                          time.perf_counter() - start)
 
 
@@ -416,9 +407,10 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
     """
     start = time.perf_counter()
     folder = Path(folder)
-    check_out_folder(folder)
+    cells.check_out_folder(folder)
     write_json_atomic(folder / CONFIG_FILE, config.to_dict())
-    cells = _Cells(CellStore(folder), config.subject, executor or LocalExecutor(), progress, {})
+    found = _Cells(cells.CellStore(folder), config.subject, executor or LocalExecutor(),
+                   progress, {})
     stages: dict[tuple[str, float, float, float], str] = {}
     for controller in config.controllers:
         for speed in config.speeds_m_s:
@@ -426,9 +418,9 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
                 stages[(controller, speed, *point)] = stage
     runs = [assist_off_config(config, v) for v in config.speeds_m_s]
     runs += [assist_on_config(config, *key) for key in stages]
-    cells.run(runs, "grid")
+    found.run(runs, "grid")
     for round_ in range(1, config.refine + 1):
-        outcome = _outcome(config, cells, stages, start)
+        outcome = _outcome(config, found, stages, start)
         new = []
         for controller in config.controllers:
             gains, delays = config.grid(controller)
@@ -443,5 +435,5 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
                     if key not in stages:
                         stages[key] = "refine"
                         new.append(assist_on_config(config, *key))
-        cells.run(new, f"refine {round_}")
-    return _outcome(config, cells, stages, start)
+        found.run(new, f"refine {round_}")
+    return _outcome(config, found, stages, start)
