@@ -39,7 +39,7 @@ import numpy as np
 
 from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, G, HumanoidModel
 from exosim.smooth import smoothstep
-from exosim.trajectory import PELVIS_ROTATION, Trajectory, pelvis_matrix
+from exosim.trajectory import PELVIS_ROTATION, Trajectory, consecutive, cross, pelvis_matrix
 
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
 # Spread allowed for the free moment, Nm/kg: about what a lateral CoP shift gives against the
@@ -158,16 +158,17 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
     rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.site_pos, out.cdof, out.com,
                strict=True)
     with_passive = _has_passive_forces(model)  # the person alone has none: skip mj_passive
+    # Copies by `[...]`: `[:]` builds a slice object every time, a tenth of the loop's cost.
     for q, v, a, qfrc, pas, site, cdof, com in rows:
-        d_qpos[:], d_qvel[:], d_qacc[:] = q, v, a
+        d_qpos[...], d_qvel[...], d_qacc[...] = q, v, a
         kinematics(model, data)
         com_pos(model, data)
         com_vel(model, data)
         if with_passive:
             passive_forces(model, data)
-            pas[:] = d_passive
+            pas[...] = d_passive
         rne(model, data, 1, qfrc)
-        site[:], cdof[:], com[:] = d_site, d_cdof, d_com
+        site[...], cdof[...], com[...] = d_site, d_cdof, d_com
     out.qfrc[:] += model.dof_armature * qacc - passive
     return out
 
@@ -242,6 +243,11 @@ def load_shares(stance: np.ndarray, rate_hz: float, force_n: np.ndarray, moment_
     return shares
 
 
+def _feet_sum(per_foot: np.ndarray) -> np.ndarray:
+    """(T, ...) the sum over the feet of `per_foot` (T, 2, ...); `sum(1)` is slow on that axis."""
+    return per_foot[:, 0] + per_foot[:, 1]
+
+
 def split_force(force_n: np.ndarray, shares: np.ndarray, cop_prior_m: np.ndarray,
                 com_m: np.ndarray) -> np.ndarray:
     """(T, 2, 3) each foot's ground force from the total `force_n` (T, 3).
@@ -257,7 +263,7 @@ def split_force(force_n: np.ndarray, shares: np.ndarray, cop_prior_m: np.ndarray
     lean = (com_m[:, None, 0] - cop_prior_m[..., 0]) / np.maximum(
         com_m[:, None, 2] + VPP_HEIGHT_M - cop_prior_m[..., 2], 0.1)
     forward = vertical * lean
-    forward += shares * (force_n[:, None, 0] - forward.sum(1, keepdims=True))
+    forward += shares * (force_n[:, None, 0] - (forward[:, :1] + forward[:, 1:]))
     lateral = shares * force_n[:, None, 1]
     return np.stack([forward, lateral, vertical], -1)
 
@@ -288,6 +294,11 @@ class _Soles:
         lateral = np.stack([-axis[..., 1], axis[..., 0], axis[..., 2]], -1)
         return _Soles(heel=heel_m * flat, axis=axis, lateral=lateral, length=length)
 
+    def rows(self, samples: np.ndarray) -> _Soles:
+        """The soles at `samples` (an index or mask over T)."""
+        return _Soles(heel=self.heel[samples], axis=self.axis[samples],
+                      lateral=self.lateral[samples], length=self.length[samples])
+
     def point(self, u_m: np.ndarray, w_m: np.ndarray) -> np.ndarray:
         """(T, 2, 3) the belt point `u_m` along and `w_m` across each sole (T, 2), m."""
         return self.heel + u_m[..., None] * self.axis + w_m[..., None] * self.lateral
@@ -311,11 +322,10 @@ def _cop_system(foot_force: np.ndarray, sole: _Soles, along: np.ndarray, loaded:
     foot) and the constant c."""
     n = len(foot_force)
     a = np.zeros((n, 3, 6))
-    for k in range(2):
-        a[:, :, 3 * k] = np.cross(sole.axis[:, k], foot_force[:, k])
-        a[:, :, 3 * k + 1] = np.cross(sole.lateral[:, k], foot_force[:, k])
-        a[:, 2, 3 * k + 2] = 1.0
-    c = np.cross(sole.heel, foot_force).sum(1)
+    a[:, :, 0::3] = cross(sole.axis, foot_force).transpose(0, 2, 1)
+    a[:, :, 1::3] = cross(sole.lateral, foot_force).transpose(0, 2, 1)
+    a[:, 2, 2::3] = 1.0
+    c = _feet_sum(cross(sole.heel, foot_force))
     x0 = np.zeros((n, 6))
     x0[:, [0, 3]] = along * sole.length
     spread = (np.repeat(loaded, 3, axis=1)
@@ -327,8 +337,9 @@ def _least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, target: np.nd
                 ) -> np.ndarray:
     """Per sample, the x nearest x0 (in the metric 1/spread) with A x = target."""
     gram = (a * spread[:, None, :]) @ a.transpose(0, 2, 1)  # A diag(spread) A^T
-    scale = 1e-12 * np.trace(gram, axis1=1, axis2=2) + 1e-300  # 1e-300: every unknown held
-    gram += scale[:, None, None] * np.eye(a.shape[1])
+    diagonal = np.arange(a.shape[1])
+    scale = 1e-12 * gram[:, diagonal, diagonal].sum(1) + 1e-300  # 1e-300: every unknown held
+    gram[:, diagonal, diagonal] += scale[:, None]
     misfit = target - np.einsum("tij,tj->ti", a, x0)
     solved = np.linalg.solve(gram, misfit[..., None])[..., 0]
     return x0 + spread * np.einsum("tij,ti->tj", a, solved)
@@ -340,7 +351,7 @@ def _bounded_least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, targe
     bound it crossed and the others solved again, until none leaves (at most once per unknown).
     Where the bounds leave no exact solution, A x misses the target: the pelvis residual."""
     x = _least_norm(a, x0, spread, target)
-    rows = np.arange(len(x))  # the samples still solved
+    rows = np.flatnonzero(((x < lower) | (x > upper)).any(1))  # the samples still solved
     x0, spread = x0.copy(), spread.copy()
     for _ in range(x.shape[1]):
         held = np.clip(x[rows], lower[rows], upper[rows])
@@ -358,6 +369,32 @@ def _bounded_least_norm(a: np.ndarray, x0: np.ndarray, spread: np.ndarray, targe
     return np.clip(x, lower, upper)
 
 
+def _share_shift(force: np.ndarray, moment: np.ndarray, shares: np.ndarray, prior: np.ndarray,
+                 com: np.ndarray, sole: _Soles, along: np.ndarray, free_sd: float,
+                 lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(D,) the shift of the load share from the right foot to the left over double support (D
+    samples) that, with the feet's centres of pressure, best balances the moments about the
+    horizontal axes (the zero-moment point), by about `SHARE_SD`.
+
+    The vertical moment is left out: it depends on how the fore-aft force is split, which the
+    share changes non-linearly, and is balanced afterwards by the free moments. Arguments are
+    `inverse_dynamics`' at the double-support samples: the total force (D, 3), N, and moment
+    (D, 3), Nm; the shares (D, 2); the CoP priors (D, 2, 3) and centre of mass (D, 3), m; the
+    soles, the priors' place along them (D, 2); the free moments' spread, Nm; and the bounds of
+    `_cop_system`'s unknowns (D, 6).
+    """
+    n = len(force)
+    foot_force = split_force(force, shares, prior, com)
+    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
+    lever = cross(prior[:, 0] - prior[:, 1], force)  # moment of a unit share shift
+    return _bounded_least_norm(
+        np.concatenate([a, lever[..., None]], -1)[:, :2],
+        np.concatenate([x0, np.zeros((n, 1))], 1),
+        np.concatenate([spread, np.full((n, 1), SHARE_SD**2)], 1), (moment - c)[:, :2],
+        np.concatenate([lower, -shares[:, :1]], 1),
+        np.concatenate([upper, shares[:, 1:]], 1))[:, -1]
+
+
 def stance_progress(stance: np.ndarray) -> np.ndarray:
     """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike)."""
     progress = np.zeros(stance.shape)
@@ -370,9 +407,8 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     """Joint moments, ground reaction forces and pelvis residuals along `trajectory`."""
     model = _id_model(built.model)
     qpos, qvel, qacc = trajectory.mujoco_state(model)
-    n = len(trajectory)
-    hinge_ids = np.array([model.joint(j).id for j in HINGE_JOINTS])
-    hinge_dofs = model.jnt_dofadr[hinge_ids]
+    dofs = [model.joint(j).dofadr[0] for j in HINGE_JOINTS]
+    hinge_dofs = consecutive(dofs)
     pelvis = model.body("pelvis").id
     root_qpos, root_dof = model.joint("root").qposadr[0], model.joint("root").dofadr[0]
     assert model.body_rootid[pelvis] == pelvis  # the person hangs from the world by the pelvis
@@ -385,7 +421,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     # Total external wrench: force, and moment about the world origin.
     force = qfrc[:, root_dof:root_dof + 3]
     moment_pelvis = np.einsum("tij,tj->ti", pelvis_mat, qfrc[:, root_dof + 3:root_dof + 6])
-    moment = moment_pelvis + np.cross(pelvis_pos, force)
+    moment = moment_pelvis + cross(pelvis_pos, force)
 
     sole = _Soles.along_belt(found.site_pos[:, [model.site(f"sole_heel_{s}").id for s in SIDES]],
                              found.site_pos[:, [model.site(f"sole_toe_{s}").id for s in SIDES]])
@@ -395,21 +431,12 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
     free_sd = FREE_MOMENT_SD_NM_PER_KG * built.person_mass_kg()
     lower, upper = sole.bounds(built.dims.foot_width_m / 2)
-    # Over double support the share itself may move (by about SHARE_SD) where that balances the
-    # horizontal moments (the zero-moment point) better than the feet's centres of pressure alone
-    # can. The vertical moment is left out here: it depends on how the fore-aft force is split,
-    # which the share changes non-linearly, and is balanced below by the free moments.
+    # Over double support the share itself may move where that balances the horizontal moments
+    # better than the feet's centres of pressure alone can.
     both = (shares > 0).all(1)
-    foot_force = split_force(force, shares, prior, com)
-    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
-    lever = np.cross(prior[:, 0] - prior[:, 1], force)  # moment of a unit share shift
-    shift = _bounded_least_norm(
-        np.concatenate([a, lever[..., None]], -1)[:, :2],
-        np.concatenate([x0, np.zeros((n, 1))], 1),
-        np.concatenate([spread, (both * SHARE_SD**2)[:, None]], 1), (moment - c)[:, :2],
-        np.concatenate([lower, -shares[:, :1]], 1),
-        np.concatenate([upper, shares[:, 1:]], 1))[:, -1]
-    shares = shares + np.where(both, shift, 0.0)[:, None] * np.array([1.0, -1.0])
+    shares[both] += _share_shift(force[both], moment[both], shares[both], prior[both], com[both],
+                                 sole.rows(both), along[both], free_sd, lower[both],
+                                 upper[both])[:, None] * np.array([1.0, -1.0])
     foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
     a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
     x = _bounded_least_norm(a, x0, spread, moment - c, lower, upper)
@@ -417,19 +444,23 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     free = np.stack([x[:, 2], x[:, 5]], 1)
 
     # Residual on the pelvis: what the feet do not supply.
-    vertical = np.array([0, 0, 1.0])
-    applied_moment = np.cross(cop3, foot_force).sum(1) + free.sum(1)[:, None] * vertical
-    residual_force = force - foot_force.sum(1)
+    applied_moment = _feet_sum(cross(cop3, foot_force))
+    applied_moment[:, 2] += free[:, 0] + free[:, 1]
+    residual_force = force - _feet_sum(foot_force)
     # About the origin, then moved to the pelvis origin: M(o) = M(0) - o × F.
-    residual_moment = moment - applied_moment - np.cross(pelvis_pos, residual_force)
+    residual_moment = moment - applied_moment - cross(pelvis_pos, residual_force)
 
     # Joint moments: subtract the foot wrenches' generalised forces J^T [M; F] (moment about the
     # centre of mass, `cdof`'s origin) from the joints of each foot's leg.
     moments = qfrc[:, hinge_dofs].copy()
-    legs = np.array([[HINGE_JOINTS.index(f"{j}_{s}") for j in LEG_JOINTS] for s in SIDES])
-    wrench = np.concatenate([np.cross(cop3 - com[:, None], foot_force)
-                             + free[..., None] * vertical, foot_force], -1)  # (T, side, 6)
-    moments[:, legs] -= np.einsum("tsjk,tsk->tsj", found.cdof[:, hinge_dofs[legs]], wrench)
+    legs = [HINGE_JOINTS.index(f"{j}_{s}") for s in SIDES for j in LEG_JOINTS]
+    leg_cdof = found.cdof[:, consecutive([dofs[j] for j in legs])].reshape(
+        len(qfrc), len(SIDES), len(LEG_JOINTS), 6)
+    torque = cross(cop3 - com[:, None], foot_force)
+    torque[..., 2] += free
+    wrench = np.concatenate([torque, foot_force], -1)  # (T, side, 6)
+    moments[:, consecutive(legs)] -= np.einsum("tsjk,tsk->tsj", leg_cdof, wrench).reshape(
+        len(qfrc), len(legs))
     velocity = qvel[:, hinge_dofs]
     loaded = shares > 0
     cop3 = np.where(loaded[..., None], cop3, np.nan)

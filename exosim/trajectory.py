@@ -24,9 +24,17 @@ INDEX = {name: i for i, name in enumerate(COORDINATES)}
 
 def pelvis_matrix(tilt: np.ndarray, obliquity: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """Pelvis-to-world rotation matrices Rz(rotation) Rx(obliquity) Ry(tilt), shape (..., 3, 3)."""
-    cy, sy = np.cos(tilt), np.sin(tilt)
-    cx, sx = np.cos(obliquity), np.sin(obliquity)
-    cz, sz = np.cos(rotation), np.sin(rotation)
+    return _matrix(*_cos_sin(tilt, obliquity, rotation))
+
+
+def _cos_sin(*angles: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Cosine and sine of each angle (rad), in turn."""
+    return tuple(f(angle) for angle in angles for f in (np.cos, np.sin))
+
+
+def _matrix(cy: np.ndarray, sy: np.ndarray, cx: np.ndarray, sx: np.ndarray, cz: np.ndarray,
+            sz: np.ndarray) -> np.ndarray:
+    """`pelvis_matrix` from the cosines and sines of tilt (y), obliquity (x) and rotation (z)."""
     return np.stack([
         np.stack([cz * cy - sz * sx * sy, -sz * cx, cz * sy + sz * sx * cy], -1),
         np.stack([sz * cy + cz * sx * sy, cz * cx, sz * sy - cz * sx * cy], -1),
@@ -34,11 +42,19 @@ def pelvis_matrix(tilt: np.ndarray, obliquity: np.ndarray, rotation: np.ndarray)
     ], -2)
 
 
-def _pelvis_axes(obliquity: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, ...]:
-    """World directions of the three Euler axes: z, then x after Rz, then y after Rz Rx."""
-    cz, sz = np.cos(rotation), np.sin(rotation)
-    cx, sx = np.cos(obliquity), np.sin(obliquity)
-    zeros, ones = np.zeros_like(rotation), np.ones_like(rotation)
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`np.cross` of (..., 3) vectors, with the same arithmetic but without its axis handling,
+    which costs it twice as long on (T, 3) arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def _pelvis_axes(cx: np.ndarray, sx: np.ndarray, cz: np.ndarray, sz: np.ndarray,
+                 ) -> tuple[np.ndarray, ...]:
+    """World directions of the three Euler axes: z, then x after Rz, then y after Rz Rx, from the
+    cosines and sines of obliquity (x) and rotation (z)."""
+    zeros, ones = np.zeros_like(cz), np.ones_like(cz)
     axis_z = np.stack([zeros, zeros, ones], -1)
     axis_x = np.stack([cz, sz, zeros], -1)
     axis_y = np.stack([-sz * cx, cz * cx, sx], -1)
@@ -53,16 +69,16 @@ def pelvis_angular_motion(angles: np.ndarray, rates: np.ndarray, accelerations: 
     Returns: (T, 3) angular velocity and (T, 3) angular acceleration in pelvis axes, as MuJoCo's
         free joint expects in qvel[3:6] and qacc[3:6].
     """
-    tilt, obl, rot = angles.T
+    cy, sy, cx, sx, cz, sz = _cos_sin(*angles.T)
     dtilt, dobl, drot = rates.T
-    axis_z, axis_x, axis_y = _pelvis_axes(obl, rot)
+    axis_z, axis_x, axis_y = _pelvis_axes(cx, sx, cz, sz)
     omega_zx = drot[:, None] * axis_z + dobl[:, None] * axis_x
     omega = omega_zx + dtilt[:, None] * axis_y
     # d/dt of each rotating axis is (angular velocity of its frame) × axis.
     alpha = (accelerations[:, 2:3] * axis_z + accelerations[:, 1:2] * axis_x
-             + dobl[:, None] * np.cross(drot[:, None] * axis_z, axis_x)
-             + accelerations[:, 0:1] * axis_y + dtilt[:, None] * np.cross(omega_zx, axis_y))
-    world_to_body = np.swapaxes(pelvis_matrix(tilt, obl, rot), -1, -2)
+             + dobl[:, None] * cross(drot[:, None] * axis_z, axis_x)
+             + accelerations[:, 0:1] * axis_y + dtilt[:, None] * cross(omega_zx, axis_y))
+    world_to_body = np.swapaxes(_matrix(cy, sy, cx, sx, cz, sz), -1, -2)
     # d/dt (R^T w) = R^T dw/dt - omega_body × omega_body = R^T dw/dt.
     return (np.einsum("tij,tj->ti", world_to_body, omega),
             np.einsum("tij,tj->ti", world_to_body, alpha))
@@ -78,6 +94,15 @@ def pelvis_quaternion(tilt: np.ndarray, obliquity: np.ndarray, rotation: np.ndar
     cy, sy = np.cos(tilt / 2), np.sin(tilt / 2)
     return np.stack([cz * cx * cy - sz * sx * sy, cz * sx * cy - sz * cx * sy,
                      cz * cx * sy + sz * sx * cy, sz * cx * cy + cz * sx * sy], -1)
+
+
+def consecutive(indices: list[int]) -> slice | list[int]:
+    """`indices` as a slice where they are consecutive, so that indexing with them gives a view
+    rather than a copy; else as they are."""
+    start = indices[0]
+    if list(indices) == list(range(start, start + len(indices))):
+        return slice(start, start + len(indices))
+    return indices
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,9 +169,9 @@ class Trajectory:
         qvel[:, v:v + 3], qvel[:, v + 3:v + 6] = self.qd[:, translation], omega
         qacc[:, v:v + 3], qacc[:, v + 3:v + 6] = self.qdd[:, translation], alpha
         hinges = [model.joint(name) for name in HINGE_JOINTS]
-        columns = [INDEX[name] for name in HINGE_JOINTS]
-        addresses = [joint.qposadr[0] for joint in hinges]
-        dofs = [joint.dofadr[0] for joint in hinges]
+        columns = consecutive([INDEX[name] for name in HINGE_JOINTS])
+        addresses = consecutive([joint.qposadr[0] for joint in hinges])
+        dofs = consecutive([joint.dofadr[0] for joint in hinges])
         qpos[:, addresses] = self.q[:, columns]
         qvel[:, dofs], qacc[:, dofs] = self.qd[:, columns], self.qdd[:, columns]
         return qpos, qvel, qacc
