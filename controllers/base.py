@@ -9,7 +9,8 @@ A new moment estimator (GMF, oracle) subclasses `AssistController` and implement
 only; if it keeps state of its own it extends `reset` (calling `super().reset(subject, dt)`).
 
 `step` is one pass on Python floats: it reads the hip angles and checks them once (for the
-walking gate and the safety layer alike), and every stage takes and returns floats;
+torque hook, the walking gate and the safety layer alike), and every stage takes and returns
+floats;
 the tick's only arrays are the estimate (`last_estimate_nm_per_kg`, which `exosim.sim` logs) and
 the command. On two joints a numpy call costs more than the arithmetic (about 0.3 µs standalone,
 twice that inside the closed loop, where the physics between ticks evicts the caches).
@@ -68,19 +69,21 @@ class GuardedController(ABC):
     def step(self, sample: EncoderSample) -> np.ndarray:
         """Torque command (left, right), Nm, shape (2,).
 
-        One pass on Python floats: the hip angles are read and checked once, for the walking
-        gate and the safety layer alike."""
+        One pass on Python floats: the hip angles are read and checked once, for the torque
+        hook, the walking gate and the safety layer alike."""
         left, right = floats(sample.hip_angle_rad)
         valid = angles_valid(left, right)
-        torque_left, torque_right = self.torque(sample)
+        torque_left, torque_right = self.torque(sample, left, right, valid)
         if not self._walking.step(left - right if valid else None):
             torque_left = torque_right = 0.0
         return np.array(self._safety.step(torque_left, torque_right, sample.time_s, valid))
 
     @abstractmethod
-    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+    def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
+               valid: bool) -> tuple[float, float]:
         """Wanted torque (left, right), Nm, before gate and safety, as two floats; runs every
-        tick."""
+        tick. `left_rad`, `right_rad`: the sample's hip angles as floats, rad; `valid`: whether
+        they pass `angles_valid`."""
 
 
 class AssistController(GuardedController):
@@ -107,12 +110,19 @@ class AssistController(GuardedController):
         self._mid_level = MidLevel(self.params, dt)
         self.last_estimate_nm_per_kg = np.full(2, np.nan)
 
-    def torque(self, sample: EncoderSample) -> tuple[float, float]:
+    def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
+               valid: bool) -> tuple[float, float]:
         estimate = self.estimate(sample)
+        return self._assist(estimate, *floats(estimate))
+
+    def _assist(self, estimate: np.ndarray, left_nm_per_kg: float,
+                right_nm_per_kg: float) -> tuple[float, float]:
+        """Mid-level torque (left, right), Nm, of this tick's estimate, Nm/kg: the array (kept
+        as `last_estimate_nm_per_kg`) and its two entries as floats."""
         self.last_estimate_nm_per_kg = estimate  # read by exosim.sim for moment_rmse_nm_per_kg
-        left, right = floats(estimate)
         mass = self.subject.mass_kg
-        return self._mid_level.step(_bounded(left) * mass, _bounded(right) * mass)
+        return self._mid_level.step(_bounded(left_nm_per_kg) * mass,
+                                    _bounded(right_nm_per_kg) * mass)
 
     @abstractmethod
     def estimate(self, sample: EncoderSample) -> np.ndarray:

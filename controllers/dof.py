@@ -18,7 +18,6 @@ import math
 
 from controllers.base import GuardedController
 from controllers.midlevel import DELAY_RANGE_S, DelayLine, check_range
-from controllers.safety import angles_valid, floats
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
 from exosim.subject import Subject
@@ -47,7 +46,7 @@ class DelayedOutputFeedback(GuardedController):
         super().reset(subject, dt)
         self._delay = DelayLine(round(self.delay_s / dt))
 
-    def torque(self, sample: EncoderSample) -> tuple[float, float]:
-        left, right = floats(sample.hip_angle_rad)
-        left_nm = self.kappa_nm * (math.sin(right - left) if angles_valid(left, right) else 0.0)
+    def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
+               valid: bool) -> tuple[float, float]:
+        left_nm = self.kappa_nm * (math.sin(right_rad - left_rad) if valid else 0.0)
         return self._delay.step(left_nm, -left_nm)

@@ -26,8 +26,6 @@ from exosim.sensors import Differentiator
 from exosim.subject import Subject
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "weights" / "gmf_gru.safetensors"
-_NO_ESTIMATE = np.full(2, np.nan)
-_NO_ESTIMATE.setflags(write=False)
 
 
 class GMFController(AssistController):
@@ -43,7 +41,9 @@ class GMFController(AssistController):
 
     `reset` refuses a control rate other than the training rate and body parameters far outside
     the trained range (ValueError), and warns when they are slightly outside. Until both hips have
-    given a finite reading the estimate is NaN (no assistance).
+    given a finite reading the estimate is NaN (no assistance). Each tick's `torque` estimates
+    from the angles that `step` has read, `estimate(sample)` from the sample's: both through
+    `_moments`.
     """
 
     def __init__(self, weights: str | Path = DEFAULT_WEIGHTS, mode: str = "streaming",
@@ -64,8 +64,18 @@ class GMFController(AssistController):
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:
         """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
-        kinematics = self._differentiator.step(*floats(sample.hip_angle_rad))  # `CHANNELS` order
+        return np.array(self._moments(*floats(sample.hip_angle_rad)))
+
+    def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
+               valid: bool) -> tuple[float, float]:
+        left, right = self._moments(left_rad, right_rad)
+        return self._assist(np.array((left, right)), left, right)
+
+    def _moments(self, left_rad: float, right_rad: float) -> tuple[float, float]:
+        """This tick's hip flexion moment (left, right), Nm/kg, from its hip angle readings
+        (left, right), rad; NaN before the first finite readings."""
+        kinematics = self._differentiator.step(left_rad, right_rad)  # `CHANNELS` order
         if not all(map(math.isfinite, kinematics)):
-            return _NO_ESTIMATE
-        left, right = self._estimator.tick(kinematics).tolist()
-        return np.array((self._decode(left), self._decode(right)))
+            return math.nan, math.nan
+        left, right = self._estimator.tick_floats(kinematics)
+        return self._decode(left), self._decode(right)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
+from numpy import add, multiply, subtract
 from scipy.special import expit
 
 from controllers.weights import CHANNELS, MIRROR, Weights
@@ -113,9 +114,12 @@ def _fused_weights(weights: Weights, legs: tuple[np.ndarray, ...]
 
 
 class _Columns:
-    """Columns [x; g; 1] (6 + n + 1, slots) that the fused product reads (n = legs · H), the
-    gates (4n, slots) it writes, and views of their blocks (row blocks: contiguous); one GRU step
-    updates g in place.
+    """Columns [x; g; 1] (6 + n + 1, slots) that the fused product `fused` (4n, 6 + n + 1)
+    reads (n = legs · H), the gates (4n, slots) it writes, and views of their blocks (row blocks:
+    contiguous); one GRU step updates g in place. A step is the product and seven element-wise
+    calls on these preallocated views: numpy's overhead per call (about 0.4 µs here, more than
+    the arithmetic on 32 values) is most of its cost, so the views are bound once and the
+    calls pass their output positionally.
 
     The hidden state is kept as g = (h + 1) / 2 (h = 0 is g = 1/2; `_fused_weights` folds the
     change into the weights) so that the GRU's tanh becomes a logistic function like its two
@@ -127,27 +131,31 @@ class _Columns:
     do not (bench/closed_loop.py measures the loop).
     """
 
-    def __init__(self, slots: int, n: int) -> None:
+    def __init__(self, fused: np.ndarray, slots: int) -> None:
+        n = fused.shape[0] // 4
+        self._fused = fused
         self.columns = np.zeros((N_INPUTS + n + 1, slots))
         self.columns[-1] = 1.0
         self.x, self.g = self.columns[:N_INPUTS], self.columns[N_INPUTS:-1]
         self.g_one = self.columns[N_INPUTS:]  # [g; 1]: the head reads it
         self.g[:] = 0.5
         self.gates = np.empty((4 * n, slots))
-        self._rz, self._r, self._z = self.gates[:2 * n], self.gates[:n], self.gates[n:2 * n]
-        self._n_x, self._n_h = self.gates[2 * n:3 * n], self.gates[3 * n:]
+        gates = self.gates
+        # r and z together, r, z, 2 a_nx, 2 a_nh (becomes s), g
+        self._views = (gates[:2 * n], gates[:n], gates[n:2 * n], gates[2 * n:3 * n],
+                       gates[3 * n:], self.g)
 
-    def step(self, fused: np.ndarray) -> None:
+    def step(self) -> None:
         """g <- s + z ⊙ (g − s), from the gates of the current columns (`_fused_weights`)."""
-        np.dot(fused, self.columns, out=self.gates)
-        expit(self._rz, out=self._rz)  # r, z
-        s, g = self._n_h, self.g
-        s *= self._r  # r ⊙ 2 a_nh
-        s += self._n_x  # 2p
-        expit(s, out=s)  # s = σ(2p) = (n + 1) / 2
-        g -= s
-        g *= self._z
-        g += s
+        r_z, r, z, n_x, s, g = self._views
+        self._fused.dot(self.columns, self.gates)  # the method: no array-function dispatch
+        expit(r_z, r_z)
+        multiply(s, r, s)  # r ⊙ 2 a_nh
+        add(s, n_x, s)  # 2p
+        expit(s, s)  # s = σ(2p) = (n + 1) / 2
+        subtract(g, s, g)
+        multiply(g, z, g)
+        add(g, s, g)
 
 
 class GRUEstimator:
@@ -176,38 +184,46 @@ class GRUEstimator:
         self.window = weights.window
         self.hidden = weights.tensors["estimator.body.gru.weight_hh_l0"].shape[1]
         self._one_leg = _fused_weights(weights, (np.arange(N_INPUTS),))
-        self._two_legs = _fused_weights(weights, (np.arange(N_INPUTS), MIRROR))
+        fused, self._head = _fused_weights(weights, (np.arange(N_INPUTS), MIRROR))
         slots = self.window if mode == "exact" else 1
-        self._state = _Columns(slots, 2 * self.hidden)
+        self._state = _Columns(fused, slots)
         # Where a tick's 6 inputs go: the one column's x, or every slot's (a broadcast).
         self._inputs = self._state.x[:, 0] if slots == 1 else self._state.x.T
-        self._slots = [self._state.g_one[:, slot] for slot in range(slots)]
+        self._slots = [self._state.g_one[:, slot] for slot in range(slots)]  # [g; 1] each
+        self._out = np.empty(len(self._head))
         self.reset()
 
     def reset(self) -> None:
         """Back to h = 0 (every slot)."""
         self._state.g[:] = 0.5
-        self._tick = 0
+        self._tick = 0  # the slot that outputs next
+
+    def _advance(self, kinematics: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Steps every slot with this tick's raw kinematics (6); [g; 1] of the slot that
+        outputs now."""
+        if self._restarts:  # last tick's output slot has seen `window` samples: h = 0 again
+            self._slots[self._tick - 1][:-1] = 0.5
+        self._inputs[:] = kinematics
+        self._state.step()
+        slot = self._slots[self._tick]
+        self._tick = (self._tick + 1) % len(self._slots)
+        return slot
 
     def tick(self, kinematics: np.ndarray | Sequence[float]) -> np.ndarray:
         """Output (left, right) after this tick's raw kinematics (6), `CHANNELS` order."""
-        fused, head = self._two_legs
-        self._inputs[:] = kinematics
-        self._state.step(fused)
-        slot = self._slots[self._tick % len(self._slots)]  # [g; 1] of its (left, right)
-        out = np.dot(head, slot)
-        if self._restarts:
-            slot[:-1] = 0.5  # restarts (h = 0): has seen `window` samples at tick + window
-        self._tick += 1
-        return out
+        return self._head.dot(self._advance(kinematics))
+
+    def tick_floats(self, kinematics: np.ndarray | Sequence[float]) -> list[float]:
+        """`tick` as two Python floats, for the control loop."""
+        return self._head.dot(self._advance(kinematics), self._out).tolist()
 
     def windowed(self, x: np.ndarray) -> np.ndarray:
         """Output (batch,) for raw windows x (batch, time, 6), each from h = 0, as in training."""
         fused, head = self._one_leg
-        state = _Columns(len(x), self.hidden)
+        state = _Columns(fused, len(x))
         for t in range(x.shape[1]):
             state.x[:] = x[:, t].T
-            state.step(fused)
+            state.step()
         return (head @ state.g_one)[0]
 
 

@@ -23,6 +23,10 @@ Torque profile per leg over its gait phase p (two periodic Gaussian bumps, hip f
 Defaults: 8 Nm extension at 10 % of the stride (loading response, when the hip extensors work
 hardest) and 4 Nm flexion at 60 % (toe-off, the hip flexors' pull-off), width 0.08 stride (full
 width at half maximum 19 %), like the study's peaks of 7.8 Nm in stance and 4.3 Nm in swing.
+
+The tick runs on Python floats (`math`, tuples): on three harmonics and two legs numpy's cost
+per call (about 0.5 µs) is far above the arithmetic; `profile` and `gait_phase` give the same
+values as arrays.
 """
 
 from __future__ import annotations
@@ -33,7 +37,6 @@ import numpy as np
 
 from controllers.base import GuardedController
 from controllers.midlevel import check_range
-from controllers.safety import angles_valid, floats
 from exosim import reference
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
@@ -58,7 +61,7 @@ _HIP = reference.joint_coefficients(NATURAL_SPEED_STAR)["hip_flexion"]
 PSI_RAD = math.atan2(_HIP[1], _HIP[2])
 """Phase of the fundamental of theta_l − theta_r at left heel strike, rad (a1 cos + b1 sin =
 A sin(x + psi))."""
-_HARMONICS = np.arange(1, N_HARMONICS + 1)
+_TAU = 2 * math.pi
 
 
 class AdaptiveOscillator:
@@ -69,9 +72,10 @@ class AdaptiveOscillator:
         frequency_hz: starting frequency, Hz.
 
     Attributes:
-        phase_rad: phases phi_i of the harmonics, rad in [0, 2π), (N_HARMONICS,).
+        phase_rad: phases phi_i of the harmonics, rad in [0, 2π), a tuple of N_HARMONICS floats.
         omega_rad_s: frequency w, rad/s.
-        offset_rad, amplitude_rad: a_0, rad, and a_i, rad (N_HARMONICS,), of the learnt signal.
+        offset_rad, amplitude_rad: a_0, rad, and a_i, rad (a tuple of N_HARMONICS floats), of
+            the learnt signal.
     """
 
     def __init__(self, dt_s: float, frequency_hz: float) -> None:
@@ -82,11 +86,10 @@ class AdaptiveOscillator:
 
     def reset(self) -> None:
         """Back to the starting frequency, zero phases, a walking-sized fundamental."""
-        self.phase_rad = np.zeros(N_HARMONICS)
+        self.phase_rad = (0.0,) * N_HARMONICS
         self.omega_rad_s = self._start_omega
         self.offset_rad = 0.0
-        self.amplitude_rad = np.zeros(N_HARMONICS)
-        self.amplitude_rad[0] = A_START_RAD
+        self.amplitude_rad = (A_START_RAD,) + (0.0,) * (N_HARMONICS - 1)
 
     @property
     def frequency_hz(self) -> float:
@@ -94,18 +97,26 @@ class AdaptiveOscillator:
         return self.omega_rad_s / (2 * math.pi)
 
     def step(self, x: float | None) -> None:
-        """Advance one step on this tick's signal `x`, rad (None: run free)."""
-        sin_phase = np.sin(self.phase_rad)
-        cos_phase = np.cos(self.phase_rad)
-        error = 0.0 if x is None else x - self.offset_rad - float(self.amplitude_rad @ sin_phase)
-        normalised = error / max(float(self.amplitude_rad.sum()), A_MIN_RAD)
-        dt = self.dt_s
-        self.phase_rad = (self.phase_rad + dt * (_HARMONICS * self.omega_rad_s
-                                                 + NU_PHI * normalised * cos_phase)) % (2 * math.pi)
-        self.omega_rad_s = min(max(self.omega_rad_s + dt * NU_OMEGA * normalised * cos_phase[0],
-                                   self._omega_range[0]), self._omega_range[1])
-        self.amplitude_rad = self.amplitude_rad + dt * ETA * error * sin_phase
-        self.offset_rad += dt * ETA * error
+        """Advance one step on this tick's signal `x`, rad (None: run free).
+
+        The N_HARMONICS = 3 harmonics are written out: on Python floats that is a third of the
+        cost of loops over them."""
+        (phi_1, phi_2, phi_3), (a_1, a_2, a_3) = self.phase_rad, self.amplitude_rad
+        sin_1, sin_2, sin_3 = math.sin(phi_1), math.sin(phi_2), math.sin(phi_3)
+        cos_1 = math.cos(phi_1)
+        error = 0.0 if x is None else x - self.offset_rad - (a_1 * sin_1 + a_2 * sin_2
+                                                             + a_3 * sin_3)
+        normalised = error / max(a_1 + a_2 + a_3, A_MIN_RAD)
+        dt, omega, phase_gain = self.dt_s, self.omega_rad_s, NU_PHI * normalised
+        self.phase_rad = ((phi_1 + dt * (omega + phase_gain * cos_1)) % _TAU,
+                          (phi_2 + dt * (2 * omega + phase_gain * math.cos(phi_2))) % _TAU,
+                          (phi_3 + dt * (3 * omega + phase_gain * math.cos(phi_3))) % _TAU)
+        low, high = self._omega_range
+        self.omega_rad_s = min(max(omega + dt * NU_OMEGA * normalised * cos_1, low), high)
+        amplitude_gain = dt * ETA * error
+        self.amplitude_rad = (a_1 + amplitude_gain * sin_1, a_2 + amplitude_gain * sin_2,
+                              a_3 + amplitude_gain * sin_3)
+        self.offset_rad += amplitude_gain
 
 
 class GaitPhaseController(GuardedController):
@@ -134,6 +145,7 @@ class GaitPhaseController(GuardedController):
         check_range("start_frequency_hz", start_frequency_hz, FREQUENCY_RANGE_HZ, " Hz")
         self._peaks_nm = np.array([-extension_nm, flexion_nm])
         self._centres = np.array([extension_phase, flexion_phase])
+        self._bumps = ((-extension_nm, extension_phase), (flexion_nm, flexion_phase))
         self.width = width
         self.start_frequency_hz = start_frequency_hz
 
@@ -141,9 +153,13 @@ class GaitPhaseController(GuardedController):
         super().reset(subject, dt)
         self.oscillator = AdaptiveOscillator(dt, self.start_frequency_hz)
 
+    def _left_phase(self) -> float:
+        """The left leg's gait phase, cycles in [0, 1) (the right one is half a cycle on)."""
+        return (self.oscillator.phase_rad[0] - PSI_RAD) / (2 * math.pi) % 1.0
+
     def gait_phase(self) -> np.ndarray:
         """Current gait phase (left, right), cycles in [0, 1), 0 = that leg's heel strike."""
-        left = (self.oscillator.phase_rad[0] - PSI_RAD) / (2 * math.pi) % 1.0
+        left = self._left_phase()
         return np.array([left, (left + 0.5) % 1.0])
 
     def profile(self, phase: np.ndarray) -> np.ndarray:
@@ -151,8 +167,16 @@ class GaitPhaseController(GuardedController):
         d = (np.asarray(phase)[..., None] - self._centres + 0.5) % 1.0 - 0.5  # (..., 2 bumps)
         return np.exp(-0.5 * (d / self.width) ** 2) @ self._peaks_nm
 
-    def torque(self, sample: EncoderSample) -> tuple[float, float]:
-        left, right = floats(sample.hip_angle_rad)
-        self.oscillator.step(left - right if angles_valid(left, right) else None)
-        left_nm, right_nm = self.profile(self.gait_phase()).tolist()
-        return left_nm, right_nm
+    def _profile_nm(self, phase: float) -> float:
+        """`profile` at one gait phase, cycles, on Python floats (the tick's path)."""
+        torque_nm, width = 0.0, self.width
+        for peak_nm, centre in self._bumps:
+            d = (phase - centre + 0.5) % 1.0 - 0.5
+            torque_nm += peak_nm * math.exp(-0.5 * (d / width) ** 2)
+        return torque_nm
+
+    def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
+               valid: bool) -> tuple[float, float]:
+        self.oscillator.step(left_rad - right_rad if valid else None)
+        phase = self._left_phase()
+        return self._profile_nm(phase), self._profile_nm((phase + 0.5) % 1.0)

@@ -60,11 +60,14 @@ def clip(x: float, limit: float) -> float:
 
 
 def _limited(output_nm: float, command_nm: float, peak_nm: float, max_step_nm: float) -> float:
-    """The next output from `output_nm` toward `command_nm` clipped to ±`peak_nm`, changing by at
-    most `max_step_nm`; `output_nm` again for a non-finite command."""
+    """The next output after `output_nm` (within ±`peak_nm`): `command_nm` clipped to ±`peak_nm`
+    and to within `max_step_nm` of `output_nm`, one clip to the intersection of both ranges;
+    `output_nm` again for a non-finite command."""
     if not math.isfinite(command_nm):
         return output_nm
-    return clip(output_nm + clip(clip(command_nm, peak_nm) - output_nm, max_step_nm), peak_nm)
+    low, high = output_nm - max_step_nm, output_nm + max_step_nm
+    low, high = -peak_nm if low < -peak_nm else low, peak_nm if high > peak_nm else high
+    return low if command_nm < low else high if command_nm > high else command_nm
 
 
 class SafetyLayer:

@@ -2,7 +2,9 @@
 inverse dynamics' MuJoCo pass and `mj_inverse`, the control loop's float filters and
 `exosim.sensors`, the fused GRU step and torch.nn.GRU's equations, the decoders' linear pieces
 and the networks, the walking detector's queues and its window, the safety layer's clip and
-min/max; the vectorised stance bookkeeping against cases counted by hand."""
+min/max and its one-clip rate limit and the clip chain, the gait-phase controller's float tick
+and its vectorised equations; the vectorised stance bookkeeping against cases counted by
+hand."""
 
 from __future__ import annotations
 
@@ -15,7 +17,15 @@ import scipy.sparse
 from scipy.signal import lfilter
 
 from controllers.gru_numpy import Decoder, GRUEstimator, piecewise_linear
-from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, clip
+from controllers.phase import (
+    A_MIN_RAD,
+    ETA,
+    NU_OMEGA,
+    NU_PHI,
+    AdaptiveOscillator,
+    GaitPhaseController,
+)
+from controllers.safety import WALKING_OFF_RAD, WALKING_ON_RAD, WalkingDetector, _limited, clip
 from controllers.weights import MIRROR, BodyRange, expected_shapes, load_weights, save_weights
 from exosim.cycle_fit import N_KNOTS, _NormalEquations
 from exosim.dynamics import (
@@ -205,6 +215,10 @@ def test_streaming_gru_step_is_the_textbook_gru(tmp_path) -> None:
     np.testing.assert_allclose(got[:, 0], _textbook_gru(weights, x), rtol=0, atol=1e-12)
     np.testing.assert_allclose(got[:, 1], _textbook_gru(weights, x[:, MIRROR]), rtol=0,
                                atol=1e-12)
+    for mode in ("streaming", "exact"):  # the control loop's floats are `tick`'s values
+        as_array, as_floats = GRUEstimator(weights, mode), GRUEstimator(weights, mode)
+        for row in x[:150]:
+            assert as_floats.tick_floats(row) == as_array.tick(row).tolist()
 
 
 @pytest.mark.parametrize("method", ["b1", "gmf", "gmf_invertible"])
@@ -251,3 +265,70 @@ def test_clip_is_min_max() -> None:
     for limit in (0.5, 20.0):
         for x in values:
             assert clip(x, limit) == min(max(x, -limit), limit)
+
+
+def test_safety_limit_is_the_clip_chain() -> None:
+    """One clip to the intersection of ±peak and the rate limit's range around the output gives
+    clip(out + clip(clip(command, peak) − out, step), peak) to rounding, and never leaves ±peak;
+    a non-finite command keeps the output."""
+    rng = np.random.default_rng(4)
+    for _ in range(20000):
+        peak, step = rng.uniform(0.5, 60.0), rng.uniform(0.05, 30.0)
+        output = rng.uniform(-peak, peak) if rng.random() < 0.8 else rng.choice([-peak, peak])
+        command = rng.choice([rng.uniform(-2 * peak, 2 * peak), output + rng.uniform(-1, 1),
+                              rng.choice([-1e300, 1e300, peak, -peak])])
+        expected = clip(output + clip(clip(command, peak) - output, step), peak)
+        got = _limited(output, command, peak, step)
+        assert abs(got - expected) <= 1e-12 * peak and abs(got) <= peak
+    for command in (math.nan, math.inf, -math.inf):
+        assert _limited(3.0, command, 20.0, 3.0) == 3.0
+
+
+# ---- the gait-phase controller ------------------------------------------------------------------
+
+def _vectorised_oscillator(dt: float, x: np.ndarray, frequency_hz: float) -> np.ndarray:
+    """(phi_1..3, w, a_0, a_1..3) after each sample of x (NaN: run free), by the module
+    docstring's equations on numpy arrays."""
+    harmonics = np.arange(1, 4)
+    phase, omega, offset = np.zeros(3), 2 * math.pi * frequency_hz, 0.0
+    amplitude = np.array([0.3, 0.0, 0.0])
+    states = []
+    for value in x:
+        sin, cos = np.sin(phase), np.cos(phase)
+        error = 0.0 if math.isnan(value) else value - offset - float(amplitude @ sin)
+        normalised = error / max(float(amplitude.sum()), A_MIN_RAD)
+        phase = (phase + dt * (harmonics * omega + NU_PHI * normalised * cos)) % (2 * math.pi)
+        omega = min(max(omega + dt * NU_OMEGA * normalised * cos[0], 2 * math.pi * 0.3),
+                    2 * math.pi * 2.0)
+        amplitude = amplitude + dt * ETA * error * sin
+        offset += dt * ETA * error
+        states.append([*phase, omega, offset, *amplitude])
+    return np.array(states)
+
+
+def test_oscillator_float_step_is_the_vectorised_equations() -> None:
+    """Three harmonics written out on floats against the equations on arrays, over 20 s of a
+    noisy 1.1 Hz stride with dropped samples (run free)."""
+    rng = np.random.default_rng(5)
+    time_s = np.arange(2000) * 0.01
+    x = 0.8 * np.sin(2 * np.pi * 1.1 * time_s) + 0.1 * np.sin(4 * np.pi * 1.1 * time_s + 1.0)
+    x += 0.01 * rng.standard_normal(x.size)
+    x[rng.random(x.size) < 0.05] = math.nan
+    oscillator = AdaptiveOscillator(0.01, frequency_hz=0.9)
+    got = []
+    for value in x.tolist():
+        oscillator.step(None if math.isnan(value) else value)
+        got.append([*oscillator.phase_rad, oscillator.omega_rad_s, oscillator.offset_rad,
+                    *oscillator.amplitude_rad])
+    expected = _vectorised_oscillator(0.01, x, 0.9)
+    wrapped = (np.array(got)[:, :3] - expected[:, :3] + math.pi) % (2 * math.pi) - math.pi
+    np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.array(got)[:, 3:], expected[:, 3:], rtol=0, atol=1e-9)
+
+
+def test_phase_controller_float_profile_is_the_profile() -> None:
+    controller = GaitPhaseController(extension_nm=7.0, flexion_nm=3.5, extension_phase=0.95,
+                                     flexion_phase=0.02, width=0.3)
+    phase = np.linspace(-0.5, 1.5, 2001)
+    got = np.array([controller._profile_nm(p) for p in phase.tolist()])
+    np.testing.assert_allclose(got, controller.profile(phase), rtol=0, atol=1e-12)
