@@ -42,9 +42,13 @@ from exosim.files import write_bytes_atomic
 FORMAT_VERSION = 1
 HEADER_KEY = "exosim"
 CHANNELS = ("hip_angle_l_rad", "hip_angle_r_rad",
-            "hip_velocity_l_rad_per_s", "hip_velocity_r_rad_per_s",
-            "hip_acceleration_l_rad_per_s2", "hip_acceleration_r_rad_per_s2")
-"""Estimator input channels, in order."""
+            "hip_velocity_l_rad_s", "hip_velocity_r_rad_s",
+            "hip_acceleration_l_rad_s2", "hip_acceleration_r_rad_s2")
+"""Estimator input channels, in order (units in the names, as in the rest of exosim)."""
+RENAMED_CHANNELS = {name.replace("_rad_s", "_rad_per_s"): name
+                    for name in CHANNELS if "_rad_s" in name}
+"""Old channel name -> `CHANNELS` name: files written before the rename (`_rad_per_s`,
+`_rad_per_s2`) are refused with an error that names them."""
 MIRROR = np.array([1, 0, 3, 2, 5, 4])
 """Channel permutation that swaps left and right: the right leg's input for the one network."""
 MIRROR.setflags(write=False)
@@ -233,6 +237,19 @@ def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return header, tensors
 
 
+def _check_channels(path: Path, channels: Any) -> None:
+    """WeightsError unless the header's `channels` equal `CHANNELS`, naming any channel that
+    goes by its name from before the rename (`RENAMED_CHANNELS`)."""
+    if tuple(channels) == CHANNELS:
+        return
+    old = [name for name in channels if isinstance(name, str) and name in RENAMED_CHANNELS]
+    if old:
+        raise WeightsError(f"{path}: channel(s) {', '.join(old)} now named "
+                           f"{', '.join(RENAMED_CHANNELS[name] for name in old)}: the file "
+                           "predates the rename; export it again")
+    raise WeightsError(f"{path}: channels {channels} differ from {list(CHANNELS)}")
+
+
 def _vector(path: Path, field: str, value: Any, n: int, positive: bool = False) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (n,) or not np.all(np.isfinite(array)) or (positive and np.any(array <= 0)):
@@ -270,8 +287,7 @@ def load_weights(path: str | Path, expected_rate_hz: float | None = None) -> Wei
         raise WeightsError(f"{path}: header lacks field(s) {', '.join(missing)}")
     if header["header_sha256"] != _header_sha256(header):
         raise WeightsError(f"{path}: header hash mismatch: the header was changed after export")
-    if tuple(header["channels"]) != CHANNELS:
-        raise WeightsError(f"{path}: channels {header['channels']} differ from {list(CHANNELS)}")
+    _check_channels(path, header["channels"])
     try:
         shapes = expected_shapes(header["architecture"], int(header["window"]))
     except (KeyError, TypeError) as e:

@@ -16,10 +16,13 @@ from test_training import RATE_HZ, WINDOW, one_torch_thread, synthetic_recording
 from controllers.gmf import GMFController
 from controllers.gru_numpy import Decoder, GRUEstimator, streaming_deviation
 from controllers.weights import (
+    CHANNELS,
     HEADER_KEY,
     MIRROR,
+    RENAMED_CHANNELS,
     BodyParameterWarning,
     WeightsError,
+    _header_sha256,
     check_body_parameters,
     load_weights,
 )
@@ -137,6 +140,29 @@ def test_other_format_version_refused(gru_files, tmp_path) -> None:
     path = _rewrite(gru_files["gmf"], tmp_path / "v.safetensors",
                     edit_header=lambda header: header.update(format_version=2))
     with pytest.raises(WeightsError, match="format version 2"):
+        load_weights(path)
+
+
+def test_channels_from_before_the_rename_refused_by_name(gru_files, tmp_path) -> None:
+    """A file written when the channels were `_rad_per_s` (its header hash intact) is refused
+    with the old and the new names; other channel lists with both lists."""
+    old_names = {new: old for old, new in RENAMED_CHANNELS.items()}
+    assert len(old_names) == 4 and all("_rad_s" in name for name in old_names)
+
+    def channels(names):
+        def edit(header):
+            header["channels"] = names
+            header["header_sha256"] = _header_sha256(header)
+        return edit
+
+    path = _rewrite(gru_files["gmf"], tmp_path / "old.safetensors",
+                    edit_header=channels([old_names.get(c, c) for c in CHANNELS]))
+    with pytest.raises(WeightsError, match=r"hip_velocity_l_rad_per_s, .*now named "
+                                           r"hip_velocity_l_rad_s, .*predates the rename"):
+        load_weights(path)
+    path = _rewrite(gru_files["gmf"], tmp_path / "swapped.safetensors",
+                    edit_header=channels(list(CHANNELS[::-1])))
+    with pytest.raises(WeightsError, match=r"channels \[.*\] differ from \["):
         load_weights(path)
 
 
