@@ -32,6 +32,7 @@ positive direction (hip flexion positive, so the early-stance hip extension mome
 from __future__ import annotations
 
 import copy
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -53,6 +54,7 @@ SHARE_SD = 0.3  # how far moment balance may move a double-support load share
 # forces): the hip-moment correlation is 0.85 / 0.88 (left / right) with the forces leaning toward
 # the CoM itself, 0.92 / 0.95 at 0.2 m, 0.93 / 0.97 at 0.4 m; the RMSE is least at 0.2-0.3 m.
 VPP_HEIGHT_M = 0.2
+COPIES = 8  # samples MuJoCo poses per call, on copies of the person side by side (`_Copies`)
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,10 +129,83 @@ class _InversePass:
     com: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class _Copies:
+    """`count` copies of a person-only model side by side in one MuJoCo model, each a tree of its
+    own hanging from the world, so that each call of MuJoCo's pipeline poses `count` samples.
+    Every copy has the single model's parameters and goes through the same arithmetic, so it
+    computes exactly what the single model does.
+
+    Attributes:
+        model: the compiled copies; copy k's bodies, joints, degrees of freedom and sites come
+            after copy k - 1's, each in the single model's order.
+        count: the number of copies.
+        pelvis: body id of the first copy's pelvis.
+    """
+
+    model: mujoco.MjModel
+    count: int
+    pelvis: int
+
+
+# The copies of each compiled model, built at its first inverse dynamics and dropped with it.
+_COPIES: weakref.WeakKeyDictionary[mujoco.MjModel, _Copies | None] = weakref.WeakKeyDictionary()
+# Parameters every copy must share with the single model (per body, joint, dof, site).
+_SHARED = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos", "body_quat",
+           "body_gravcomp", "jnt_type", "jnt_pos", "jnt_axis", "jnt_stiffness", "dof_armature",
+           "dof_damping", "site_pos", "site_quat")
+
+
+def _copies(built: HumanoidModel) -> _Copies | None:
+    """`COPIES` copies of `built`'s person (`_Copies`), built once per compiled model; None
+    where the model holds more than the person (the treadmill) or the copies would not have its
+    parameters (its spec changed after compiling)."""
+    if built.model not in _COPIES:
+        _COPIES[built.model] = _build_copies(built, COPIES)
+    return _COPIES[built.model]
+
+
+def _build_copies(built: HumanoidModel, count: int) -> _Copies | None:
+    """`count` copies of `built`'s person compiled from its spec, or None (see `_copies`)."""
+    single = built.model
+    pelvis = single.body("pelvis").id
+    if np.any(single.body_rootid[1:] != pelvis) or np.any(single.site_bodyid == 0):
+        return None
+    spec = built.spec.copy()
+    for k in range(1, count):  # each attach consumes its child: a fresh copy each time
+        spec.worldbody.add_frame().attach_body(built.spec.copy().body("pelvis"), f"copy{k}_", "")
+    model = spec.compile()
+    if (model.nq, model.nv, model.nsite) != (count * single.nq, count * single.nv,
+                                             count * single.nsite):
+        return None
+    for name in _SHARED:
+        ours, theirs = getattr(model, name), getattr(single, name)
+        world = int(name.startswith("body_"))  # the world body is not copied
+        if not np.array_equal(ours[world:], np.tile(theirs[world:], (count,) + (1,) * (
+                theirs.ndim - 1))):
+            return None
+    return _Copies(model=model, count=count, pelvis=pelvis)
+
+
+def _in_batches(x: np.ndarray, size: int) -> np.ndarray:
+    """(ceil(T / size), size * ...) consecutive samples of `x` (T, ...) side by side, the last
+    batch filled up with copies of the last sample."""
+    missing = -len(x) % size
+    if missing:
+        x = np.concatenate([x, np.repeat(x[-1:], missing, axis=0)])
+    return x.reshape(len(x) // size, -1, *x.shape[2:])
+
+
 def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
-                  pelvis: int) -> _InversePass:
+                  pelvis: int, copies: int = 1) -> _InversePass:
     """`mj_inverse` sample by sample on `model` (constraints disabled), with the sites and the
     degrees of freedom's motions about the centre of mass of `pelvis`, the root body.
+
+    `model` may hold `copies` copies of one person (`_Copies`, `pelvis` the first copy's): each
+    MuJoCo call then poses `copies` consecutive samples, in little more than half the time per
+    sample of posing them one by one (of which the Python loop and the calls' overheads take
+    about half). qpos (T, nq) and the results are the single person's all the same (nq = the
+    copies' nq / copies).
 
     Each sample runs only the stages inverse dynamics reads — `mj_kinematics`, `mj_comPos`,
     `mj_comVel`, `mj_passive`, then recursive Newton-Euler with the accelerations (`mj_rne`),
@@ -146,20 +221,23 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
                          f"armature is not in RNE); this one has {model.ntendon} tendons and "
                          f"{model.nflex} flexes")
     n = len(qpos)
-    out = _InversePass(qfrc=np.empty((n, model.nv)), site_pos=np.empty((n, model.nsite, 3)),
-                       cdof=np.empty((n, model.nv, 6)), com=np.empty((n, 3)))
-    passive = np.zeros((n, model.nv))
+    qpos, qvel, qacc = (_in_batches(x, copies) for x in (qpos, qvel, qacc))
+    batches = len(qpos)
+    qfrc, passive = np.empty((batches, model.nv)), np.zeros((batches, model.nv))
+    site_pos, cdof = np.empty((batches, model.nsite, 3)), np.empty((batches, model.nv, 6))
+    com = np.empty((batches, copies, 3))
     data = mujoco.MjData(model)
     # Views into MjData, fetched once (each attribute access builds a new array object).
     d_qpos, d_qvel, d_qacc, d_passive = data.qpos, data.qvel, data.qacc, data.qfrc_passive
-    d_site, d_cdof, d_com = data.site_xpos, data.cdof, data.subtree_com[pelvis]
+    d_site, d_cdof = data.site_xpos, data.cdof
+    bodies_per_copy = max((model.nbody - 1) // copies, 1)  # the world is not copied
+    d_com = data.subtree_com[pelvis::bodies_per_copy][:copies]
     kinematics, com_pos, com_vel = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel
     passive_forces, rne = mujoco.mj_passive, mujoco.mj_rne
-    rows = zip(qpos, qvel, qacc, out.qfrc, passive, out.site_pos, out.cdof, out.com,
-               strict=True)
+    rows = zip(qpos, qvel, qacc, qfrc, passive, site_pos, cdof, com, strict=True)
     with_passive = _has_passive_forces(model)  # the person alone has none: skip mj_passive
     # Copies by `[...]`: `[:]` builds a slice object every time, a tenth of the loop's cost.
-    for q, v, a, qfrc, pas, site, cdof, com in rows:
+    for q, v, a, f, pas, site, dof, c in rows:
         d_qpos[...], d_qvel[...], d_qacc[...] = q, v, a
         kinematics(model, data)
         com_pos(model, data)
@@ -167,10 +245,13 @@ def _inverse_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qac
         if with_passive:
             passive_forces(model, data)
             pas[...] = d_passive
-        rne(model, data, 1, qfrc)
-        site[...], cdof[...], com[...] = d_site, d_cdof, d_com
-    out.qfrc[:] += model.dof_armature * qacc - passive
-    return out
+        rne(model, data, 1, f)
+        site[...], dof[...], c[...] = d_site, d_cdof, d_com
+    qfrc += model.dof_armature * qacc - passive
+    samples = batches * copies
+    return _InversePass(qfrc=qfrc.reshape(samples, -1)[:n],
+                        site_pos=site_pos.reshape(samples, -1, 3)[:n],
+                        cdof=cdof.reshape(samples, -1, 6)[:n], com=com.reshape(samples, 3)[:n])
 
 
 def _has_passive_forces(model: mujoco.MjModel) -> bool:
@@ -295,7 +376,7 @@ class _Soles:
         return _Soles(heel=heel_m * flat, axis=axis, lateral=lateral, length=length)
 
     def rows(self, samples: np.ndarray) -> _Soles:
-        """The soles at `samples` (an index or mask over T)."""
+        """The soles at `samples` (indices into T)."""
         return _Soles(heel=self.heel[samples], axis=self.axis[samples],
                       lateral=self.lateral[samples], length=self.length[samples])
 
@@ -405,14 +486,18 @@ def stance_progress(stance: np.ndarray) -> np.ndarray:
 
 def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     """Joint moments, ground reaction forces and pelvis residuals along `trajectory`."""
-    model = _id_model(built.model)
+    model = built.model
     qpos, qvel, qacc = trajectory.mujoco_state(model)
     dofs = [model.joint(j).dofadr[0] for j in HINGE_JOINTS]
     hinge_dofs = consecutive(dofs)
     pelvis = model.body("pelvis").id
     root_qpos, root_dof = model.joint("root").qposadr[0], model.joint("root").dofadr[0]
     assert model.body_rootid[pelvis] == pelvis  # the person hangs from the world by the pelvis
-    found = _inverse_pass(model, qpos, qvel, qacc, pelvis)
+    copies = _copies(built)
+    if copies is None:
+        found = _inverse_pass(_id_model(model), qpos, qvel, qacc, pelvis)
+    else:
+        found = _inverse_pass(copies.model, qpos, qvel, qacc, copies.pelvis, copies.count)
     qfrc, com = found.qfrc, found.com
     # The free joint sets the pelvis frame: the trajectory's own.
     pelvis_pos = qpos[:, root_qpos:root_qpos + 3]
@@ -423,8 +508,9 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     moment_pelvis = np.einsum("tij,tj->ti", pelvis_mat, qfrc[:, root_dof + 3:root_dof + 6])
     moment = moment_pelvis + cross(pelvis_pos, force)
 
-    sole = _Soles.along_belt(found.site_pos[:, [model.site(f"sole_heel_{s}").id for s in SIDES]],
-                             found.site_pos[:, [model.site(f"sole_toe_{s}").id for s in SIDES]])
+    ends = found.site_pos[:, [[model.site(f"sole_{e}_{s}").id for s in SIDES]
+                              for e in ("heel", "toe")]]  # (T, heel / toe, side, 3)
+    sole = _Soles.along_belt(ends[:, 0], ends[:, 1])
     progress = stance_progress(trajectory.stance)
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
     prior = sole.point(along * sole.length, np.zeros_like(along))  # (T, 2, 3), on the belt
@@ -433,7 +519,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     lower, upper = sole.bounds(built.dims.foot_width_m / 2)
     # Over double support the share itself may move where that balances the horizontal moments
     # better than the feet's centres of pressure alone can.
-    both = (shares > 0).all(1)
+    both = np.flatnonzero((shares > 0).all(1))
     shares[both] += _share_shift(force[both], moment[both], shares[both], prior[both], com[both],
                                  sole.rows(both), along[both], free_sd, lower[both],
                                  upper[both])[:, None] * np.array([1.0, -1.0])

@@ -307,9 +307,9 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
     phase = np.concatenate([[0.0], np.cumsum((frequency[:-1] + 4 * middle_f + frequency[1:])
                                              / (6 * rate_hz))])
 
-    w = family.speed_weights(v)
-    dw = family.speed_weights(v, 1) * dv[:, None]
-    ddw = family.speed_weights(v, 2) * dv[:, None] ** 2 + family.speed_weights(v, 1) * ddv[:, None]
+    w, w_v = family.speed_weights(v), family.speed_weights(v, 1)
+    dw = w_v * dv[:, None]
+    ddw = family.speed_weights(v, 2) * dv[:, None] ** 2 + w_v * ddv[:, None]
     n = len(COORDINATES)
     walk, dwalk, ddwalk = (np.zeros((len(time), n)) for _ in range(3))
     for k, cycle in enumerate(family.cycles):

@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from exosim.dynamics import inverse_dynamics
+from exosim.dynamics import COPIES, _copies, _inverse_pass, inverse_dynamics
+from exosim.exo import ExoSpec
 from exosim.gait import GaitStyle, gait_family, reference_gait
 from exosim.model import HINGE_JOINTS, SIDES, G, build
 from exosim.protocols import constant
@@ -286,3 +287,27 @@ def test_single_support_hip_moment_is_what_the_body_above_the_hip_needs(walks):
     hip = result.moment_nm_per_kg[:, HINGE_JOINTS.index("hip_flexion_l")]
     error = needed_nm_per_kg[single][2:-2] - hip[single][2:-2]
     assert np.abs(error).max() < 0.02  # Nm/kg; the moment itself reaches about 0.9
+
+
+@pytest.mark.parametrize("exo", [None, ExoSpec()])
+def test_copies_of_the_person_compute_exactly_what_the_person_does(exo):
+    """The pass over side-by-side copies (with the exo's armature and damping) gives the single
+    model's numbers bit for bit, a sample count that does not fill the last batch included."""
+    built = build(SUBJECT, exo=exo, scene="none")
+    copies = _copies(built)
+    assert copies is not None and copies.count == COPIES
+    model = built.model
+    rng = np.random.default_rng(1)
+    n = 3 * COPIES + 5
+    qpos = np.tile(model.qpos0, (n, 1)) + 0.3 * rng.standard_normal((n, model.nq))
+    qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)  # the root quaternion
+    qvel, qacc = rng.standard_normal((n, model.nv)), 5 * rng.standard_normal((n, model.nv))
+    pelvis = model.body("pelvis").id
+    single = _inverse_pass(model, qpos, qvel, qacc, pelvis)
+    together = _inverse_pass(copies.model, qpos, qvel, qacc, copies.pelvis, copies.count)
+    for name in ("qfrc", "site_pos", "cdof", "com"):
+        np.testing.assert_array_equal(getattr(together, name), getattr(single, name))
+
+
+def test_a_model_with_more_than_the_person_is_not_copied():
+    assert _copies(build(SUBJECT, scene="treadmill")) is None
