@@ -34,7 +34,8 @@ def _study_subject(seed: int) -> float:
 
 def _one_core(seconds: float) -> tuple[float, float]:
     """Wall time of one cycle synthesis, and the fastest of `_REPEATS` runs of `seconds` of gait
-    + inverse dynamics at 1.25 m/s (the cycle synthesised once), s."""
+    + inverse dynamics at 1.25 m/s (the cycle synthesised once; the copies of the model that
+    inverse dynamics poses side by side, `exosim.dynamics.COPIES`, built in the first run), s."""
     built = build(DEFAULT_SUBJECT, scene="none")
     start = time.perf_counter()
     family = gait_family(DEFAULT_SUBJECT, (1.25,))

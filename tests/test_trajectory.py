@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from exosim.trajectory import pelvis_matrix, pelvis_quaternion
+from exosim.trajectory import consecutive, cross, pelvis_matrix, pelvis_quaternion
 
 
 def test_pelvis_quaternion_is_the_pelvis_matrix():
@@ -25,3 +25,15 @@ def test_pelvis_matrix_is_rz_rx_ry():
         return matrix.reshape(3, 3)
     expected = axis_rotation(2, rotation) @ axis_rotation(0, obliquity) @ axis_rotation(1, tilt)
     np.testing.assert_allclose(pelvis_matrix(tilt, obliquity, rotation), expected, atol=1e-15)
+
+
+def test_cross_is_np_cross_bit_for_bit():
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((50, 1, 3)), rng.standard_normal((50, 2, 3))
+    np.testing.assert_array_equal(cross(a, b), np.cross(a, b))
+    np.testing.assert_array_equal(cross(a[:, 0], b[:, 1]), np.cross(a[:, 0], b[:, 1]))
+
+
+def test_consecutive_indices_become_a_slice():
+    assert consecutive([3, 4, 5]) == slice(3, 6)
+    assert consecutive([3, 5]) == [3, 5]
