@@ -25,7 +25,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from controllers.midlevel import AssistanceParams, MidLevel
-from controllers.safety import SafetyLayer, WalkingDetector, angles_valid, clip, floats
+from controllers.safety import SafetyLayer, WalkingDetector, angles_valid, floats, pair
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
 from exosim.subject import Subject
@@ -36,9 +36,13 @@ running (about 3) hip moment, and it keeps the filter state finite whatever the 
 
 
 def _bounded(moment_nm_per_kg: float) -> float:
-    """An estimate, Nm/kg, clipped to ±`MOMENT_LIMIT_NM_PER_KG`; 0 when not finite."""
-    return clip(moment_nm_per_kg, MOMENT_LIMIT_NM_PER_KG) if math.isfinite(moment_nm_per_kg) \
-        else 0.0
+    """An estimate, Nm/kg, clipped to ±`MOMENT_LIMIT_NM_PER_KG`; 0 when not finite (`clip`
+    written out: one call fewer per leg and tick)."""
+    if not math.isfinite(moment_nm_per_kg):
+        return 0.0
+    limit = MOMENT_LIMIT_NM_PER_KG
+    return -limit if moment_nm_per_kg < -limit else limit if moment_nm_per_kg > limit \
+        else moment_nm_per_kg
 
 
 class GuardedController(ABC):
@@ -76,7 +80,7 @@ class GuardedController(ABC):
         torque_left, torque_right = self.torque(sample, left, right, valid)
         if not self._walking.step(left - right if valid else None):
             torque_left = torque_right = 0.0
-        return np.array(self._safety.step(torque_left, torque_right, sample.time_s, valid))
+        return pair(*self._safety.step(torque_left, torque_right, sample.time_s, valid))
 
     @abstractmethod
     def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
@@ -113,7 +117,8 @@ class AssistController(GuardedController):
     def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
                valid: bool) -> tuple[float, float]:
         estimate = self.estimate(sample)
-        return self._assist(estimate, *floats(estimate))
+        left, right = floats(estimate)
+        return self._assist(estimate, left, right)
 
     def _assist(self, estimate: np.ndarray, left_nm_per_kg: float,
                 right_nm_per_kg: float) -> tuple[float, float]:

@@ -18,7 +18,7 @@ import numpy as np
 from controllers.base import AssistController
 from controllers.gru_numpy import Decoder, GRUEstimator
 from controllers.midlevel import AssistanceParams
-from controllers.safety import floats
+from controllers.safety import floats, pair
 from controllers.weights import check_body_parameters, check_rate, load_weights
 from exosim.control import EncoderSample
 from exosim.exo import ExoSpec
@@ -64,12 +64,12 @@ class GMFController(AssistController):
 
     def estimate(self, sample: EncoderSample) -> np.ndarray:
         """Hip flexion moment (left, right), Nm/kg; NaN before the first finite readings."""
-        return np.array(self._moments(*floats(sample.hip_angle_rad)))
+        return pair(*self._moments(*floats(sample.hip_angle_rad)))
 
     def torque(self, sample: EncoderSample, left_rad: float, right_rad: float,
                valid: bool) -> tuple[float, float]:
         left, right = self._moments(left_rad, right_rad)
-        return self._assist(np.array((left, right)), left, right)
+        return self._assist(pair(left, right), left, right)
 
     def _moments(self, left_rad: float, right_rad: float) -> tuple[float, float]:
         """This tick's hip flexion moment (left, right), Nm/kg, from its hip angle readings
@@ -77,5 +77,4 @@ class GMFController(AssistController):
         kinematics = self._differentiator.step(left_rad, right_rad)  # `CHANNELS` order
         if not all(map(math.isfinite, kinematics)):
             return math.nan, math.nan
-        left, right = self._estimator.tick_floats(kinematics)
-        return self._decode(left), self._decode(right)
+        return self._decode.pair(*self._estimator.tick_floats(kinematics))

@@ -248,6 +248,12 @@ class PiecewiseLinear:
         i = bisect_right(self.breaks, x)
         return self.slopes[i] * x + self.intercepts[i]
 
+    def pair(self, left: float, right: float) -> tuple[float, float]:
+        """(self(left), self(right)) in one call, for the control loop's two legs."""
+        breaks, slopes, intercepts = self.breaks, self.slopes, self.intercepts
+        i, j = bisect_right(breaks, left), bisect_right(breaks, right)
+        return slopes[i] * left + intercepts[i], slopes[j] * right + intercepts[j]
+
 
 _Affine = tuple[np.ndarray, np.ndarray]
 """(A (m, k), c (k,)): v -> v A + c."""

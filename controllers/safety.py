@@ -46,6 +46,15 @@ def floats(values: np.ndarray | Sequence[float]) -> list[float]:
     return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
 
 
+def pair(left: float, right: float) -> np.ndarray:
+    """A new array (left, right), shape (2,): two element stores into `np.empty(2)` take about
+    half the time of `np.array((left, right))`, which inspects the sequence first."""
+    out = np.empty(2)
+    out[0] = left
+    out[1] = right
+    return out
+
+
 def angles_valid(left_rad: float, right_rad: float,
                  angle_range_rad: tuple[float, float] = ANGLE_RANGE_RAD) -> bool:
     """True if both hip angles, rad, are finite and inside `angle_range_rad`."""

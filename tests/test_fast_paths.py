@@ -231,6 +231,9 @@ def test_decoder_pieces_equal_the_decoder(method: str, tmp_path) -> None:
         got = np.array([pieces(v) for v in value])
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
         assert list(pieces.breaks) == sorted(pieces.breaks)
+        values = value.tolist()
+        assert [pieces.pair(a, b) for a, b in zip(values, values[::-1], strict=True)] \
+            == [(pieces(a), pieces(b)) for a, b in zip(values, values[::-1], strict=True)]
 
 
 def test_piecewise_linear_of_a_rectifier_chain() -> None:
