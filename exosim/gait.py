@@ -36,6 +36,7 @@ K_CYCLE = reference.N_HARMONICS
 SPEED_GRID_M_S = (0.5, 0.725, 0.95, 1.175, 1.4, 1.625, 1.85)  # cycles of long protocols
 MAX_EXACT_SPEEDS = 3  # protocols with up to this many walking speeds get exact cycles
 FAMILY_SPEED_JOIN_M_S = 0.15  # the family's speed leaves its slowest cycle smoothly over this
+BLOCK_SAMPLES = 4096  # samples whose cycles are summed at once: the sums stay in the CPU's cache
 _CURVE_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
                  "ankle_dorsiflexion")  # leg joints with normative curves
 
@@ -272,6 +273,23 @@ def _family_speed(speed: np.ndarray, dspeed: np.ndarray, ddspeed: np.ndarray, sl
     return v, dv, ddv
 
 
+def _walk(family: GaitFamily, phase: np.ndarray, w: np.ndarray, dw: np.ndarray, ddw: np.ndarray,
+          frequency: np.ndarray, dfrequency: np.ndarray,
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The family's coordinates (T, len(COORDINATES)) at left-leg `phase` (T,), m and rad, and
+    their first two time derivatives: the cycles weighted by `w` (T, n_cycles), whose time
+    derivatives are `dw`, `ddw` (1/s, 1/s²), at the stride frequency `frequency` (T,), Hz,
+    changing at `dfrequency` (T,), Hz/s."""
+    walk, dwalk, ddwalk = (np.zeros((len(phase), len(COORDINATES))) for _ in range(3))
+    for k, cycle in enumerate(family.cycles):
+        value, d1, d2 = bspline.evaluate_with_derivatives(cycle.spline, phase)
+        walk += w[:, k, None] * value
+        dwalk += dw[:, k, None] * value + w[:, k, None] * d1 * frequency[:, None]
+        ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]
+                   + w[:, k, None] * (d2 * frequency[:, None] ** 2 + d1 * dfrequency[:, None]))
+    return walk, dwalk, ddwalk
+
+
 def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 100.0,
                    style: GaitStyle | None = None, family: GaitFamily | None = None,
                    ) -> Trajectory:
@@ -310,14 +328,12 @@ def reference_gait(subject: Subject, protocol: SpeedProfile, rate_hz: float = 10
     w, w_v = family.speed_weights(v), family.speed_weights(v, 1)
     dw = w_v * dv[:, None]
     ddw = family.speed_weights(v, 2) * dv[:, None] ** 2 + w_v * ddv[:, None]
-    n = len(COORDINATES)
-    walk, dwalk, ddwalk = (np.zeros((len(time), n)) for _ in range(3))
-    for k, cycle in enumerate(family.cycles):
-        value, d1, d2 = bspline.evaluate_with_derivatives(cycle.spline, phase)
-        walk += w[:, k, None] * value
-        dwalk += dw[:, k, None] * value + w[:, k, None] * d1 * frequency[:, None]
-        ddwalk += (ddw[:, k, None] * value + 2 * dw[:, k, None] * d1 * frequency[:, None]
-                   + w[:, k, None] * (d2 * frequency[:, None] ** 2 + d1 * dfrequency[:, None]))
+    walk, dwalk, ddwalk = (np.empty((len(time), len(COORDINATES))) for _ in range(3))
+    for start in range(0, len(time), BLOCK_SAMPLES):
+        block = slice(start, start + BLOCK_SAMPLES)
+        walk[block], dwalk[block], ddwalk[block] = _walk(
+            family, phase[block], w[block], dw[block], ddw[block], frequency[block],
+            dfrequency[block])
     # Fade to standing below the slowest cycle.
     fade = np.clip(belt / slowest, 0.0, 1.0)
     a = smoothstep(fade)

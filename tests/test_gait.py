@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exosim import bspline
+from exosim import bspline, gait
 from exosim.cycle_fit import _VARIABLES, _Body
 from exosim.gait import GaitStyle, gait_family, reference_gait
 from exosim.model import build
@@ -169,3 +169,12 @@ def test_coordinates_cover_every_degree_of_freedom():
     model = build(SUBJECT, scene="none").model
     assert len(COORDINATES) == model.nv  # 6 pelvis dofs + every hinge
     assert INDEX["pelvis_z"] == 2
+
+
+def test_evaluating_in_blocks_changes_nothing(family, monkeypatch):
+    protocol = start_stop(hold_s=1.0, stand_s=1.0, ramp_s=1.0)
+    whole = reference_gait(SUBJECT, protocol, rate_hz=200, family=family)
+    monkeypatch.setattr(gait, "BLOCK_SAMPLES", 37)
+    blocks = reference_gait(SUBJECT, protocol, rate_hz=200, family=family)
+    for name in ("q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(blocks, name), getattr(whole, name))
