@@ -13,11 +13,17 @@ states are equal bit for bit). Keys:
 - `closed_loop_realtime_factor`: simulated s per wall s of the closed loop.
 - `closed_loop_setup_s`: the one-off set-up left out of those: reference gait synthesis, inverse
   dynamics, model compilation.
+- `closed_loop_raw_us_per_tick`: the replay's wall time per control tick (the physics alone);
+  `closed_loop_overhead_us_per_tick`: what the closed loop adds per tick (controller, loop, and
+  the physics running slower between Python's work: caches).
+- `closed_loop_zero_*`: the same with the "zero" controller in assist-on (the loop without a
+  controller's cost): the bound on `closed_loop_over_raw` that a free controller would reach.
 
 Each rate is the best of `_REPEATS` runs, the closed loop and the replay taking turns (the
 machine is shared).
 """
 
+import dataclasses
 import math
 import time
 
@@ -84,14 +90,16 @@ def run(quick: bool) -> dict[str, float]:
     simulation = Simulation(base, family)
     setup_s = time.perf_counter() - start
     results = {"closed_loop_uses_gmf": float(uses_gmf), "closed_loop_setup_s": setup_s}
-    modes = {"": "streaming", "exact_": "exact"} if uses_gmf else {"": None}
-    for prefix, mode in modes.items():
-        config = base if mode is None else SimConfig(
-            seconds=seconds, condition="assist-on", controller="gmf",
-            controller_params=(("mode", mode),))
+    variants = {"": base, "zero_": dataclasses.replace(base, controller="zero")}
+    if uses_gmf:
+        variants["exact_"] = dataclasses.replace(base, controller_params=(("mode", "exact"),))
+    for prefix, config in variants.items():
         closed_s, raw_s, steps = _rates(config, family, simulation)
+        ticks = steps / config.physics_steps_per_tick
         results |= {f"closed_loop_{prefix}over_raw": raw_s / closed_s,
                     f"closed_loop_{prefix}steps_per_s": steps / closed_s,
-                    f"closed_loop_{prefix}realtime_factor": seconds / closed_s}
+                    f"closed_loop_{prefix}realtime_factor": seconds / closed_s,
+                    f"closed_loop_{prefix}overhead_us_per_tick": (closed_s - raw_s) / ticks * 1e6}
+        results.setdefault("closed_loop_raw_us_per_tick", raw_s / ticks * 1e6)
         results.setdefault("closed_loop_raw_steps_per_s", steps / raw_s)
     return results

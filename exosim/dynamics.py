@@ -40,6 +40,7 @@ import numpy as np
 
 from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, G, HumanoidModel
 from exosim.smooth import smoothstep
+from exosim.strides import true_runs
 from exosim.trajectory import PELVIS_ROTATION, Trajectory, consecutive, cross, pelvis_matrix
 
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
@@ -269,9 +270,8 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     A run cut off by the start or the end of `mask` is taken to last as long as the runs inside
     it do (their median, if that is longer), its elapsed fraction counted from the end it has:
     a trajectory that starts or stops mid-stance is not a shorter stance."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    start, length = edges[::2], edges[1::2] - edges[::2]
-    stop = start + length
+    start, stop = true_runs(mask)
+    length = stop - start
     inside = (start > 0) & (stop < len(mask))
     if inside.any():
         typical = np.median(length[inside])

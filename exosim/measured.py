@@ -45,6 +45,7 @@ from scipy.interpolate import CubicSpline
 
 from exosim.io import DEFAULT_CUTOFF_HZ, DEFAULT_REQUIRED, Kinematics, resample_and_filter
 from exosim.model import FOOT_CONTACTS, SIDES, HumanoidModel, build
+from exosim.strides import true_runs
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES, INDEX, Trajectory
 
@@ -80,18 +81,12 @@ def _foot_points(built: HumanoidModel, trajectory: Trajectory) -> tuple[np.ndarr
     return points, velocities
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (exclusive) indices of the True runs of a 1-D boolean array."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    return edges[::2], edges[1::2]
-
-
 def _debounce(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
     """Close interior False gaps shorter than `min_off` samples, then drop interior True runs
     shorter than `min_on`; runs touching either end of the record are kept."""
     out = mask.copy()
     for value, shortest in ((False, min_off), (True, min_on)):
-        starts, ends = _runs(out == value)
+        starts, ends = true_runs(out == value)
         for start, end in zip(starts, ends, strict=True):
             if start > 0 and end < len(out) and end - start < shortest:
                 out[start:end] = not value

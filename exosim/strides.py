@@ -1,4 +1,5 @@
-"""Strides: cutting a record at heel strikes and time-normalising it to 0-100 % of the gait cycle.
+"""Strides: cutting a record at heel strikes and time-normalising it to 0-100 % of the gait cycle;
+the runs of a stance mask (`true_runs`).
 
 A stride runs from one heel strike of a leg to its next. Each stride is resampled onto `points`
 equally spaced instants from 0 % (its heel-strike sample) to 100 % (the next heel-strike sample)
@@ -12,6 +13,13 @@ import itertools
 import numpy as np
 
 DEFAULT_POINTS = 101  # 0, 1, ..., 100 % of the cycle
+
+
+def true_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and stop (exclusive) indices of the runs of True in a (T,) boolean mask (stance
+    phases, double supports)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask, dtype=int), [0]])))
+    return edges[::2], edges[1::2]
 
 
 def stride_windows(heel_strike_mask: np.ndarray) -> list[slice]:

@@ -1,15 +1,31 @@
 """Stride cutting and time normalisation (exosim.strides)."""
 
+import itertools
+
 import numpy as np
 import pytest
 
-from exosim.strides import mean_sd, normalise, stride_windows
+from exosim.strides import mean_sd, normalise, stride_windows, true_runs
 
 
 def _mask(n: int, strikes: list[int]) -> np.ndarray:
     mask = np.zeros(n, bool)
     mask[strikes] = True
     return mask
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_true_runs_are_the_groups_of_true(seed):
+    mask = np.random.default_rng(seed).random(60) < 0.6  # runs touching both ends included
+    expected, i = [], 0
+    for value, group in itertools.groupby(mask.tolist()):
+        n = len(list(group))
+        if value:
+            expected.append((i, i + n))
+        i += n
+    start, stop = true_runs(mask)
+    assert list(zip(start.tolist(), stop.tolist(), strict=True)) == expected
+    assert [len(r) for r in true_runs(np.zeros(4, bool))] == [0, 0]
 
 
 def test_partial_strides_at_the_ends_are_dropped():

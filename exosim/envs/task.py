@@ -199,9 +199,11 @@ def reward_terms(tick: Tick, previous_torque_nm: np.ndarray, mass_kg: float, dt_
                  rate_limit_nm_per_s: float, weight_w_per_kg: float) -> RewardTerms:
     """The reward of `tick` (see the module docstring); `previous_torque_nm` (2,) is the exo
     torque applied over the tick before, Nm."""
-    rate_of_limit = (tick.exo_torque_nm - previous_torque_nm) / (rate_limit_nm_per_s * dt_s)
+    step_limit_nm = rate_limit_nm_per_s * dt_s
+    squares = sum(((now - before) / step_limit_nm) ** 2 for now, before in  # floats: 2 values
+                  zip(tick.exo_torque_nm.tolist(), previous_torque_nm.tolist(), strict=True))
     return RewardTerms(metabolic=-tick.person_positive_power_w / mass_kg,
-                       torque_rate=-weight_w_per_kg * float(np.sum(rate_of_limit**2)))
+                       torque_rate=-weight_w_per_kg * squares)
 
 
 class HipExoTask:
@@ -243,12 +245,13 @@ class HipExoTask:
     def command_nm(self, action: np.ndarray) -> np.ndarray:
         """Exo torque command (left, right), Nm, of a normalised action (2,), clipped to [-1, 1];
         zero unless the condition is assist-on."""
-        action = np.asarray(action, dtype=float)
-        if action.shape != (2,) or not np.all(np.isfinite(action)):
+        values = np.asarray(action, dtype=float)
+        if values.shape != (2,) or not all(map(math.isfinite, pair := values.tolist())):
             raise ValueError(f"action = {action!r} must be 2 finite numbers (left, right hip)")
         if self.sim_config.condition != "assist-on":
             return np.zeros(2)
-        return np.clip(action, -1.0, 1.0) * self.sim_config.exo.peak_torque_nm
+        peak = self.sim_config.exo.peak_torque_nm
+        return np.array([min(max(value, -1.0), 1.0) * peak for value in pair])
 
     def after_tick(self, tick: Tick) -> RewardTerms:
         """Folds `tick` into the state; its reward terms."""

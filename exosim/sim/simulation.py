@@ -253,10 +253,12 @@ class Simulation:
         plant = self.plant
         power = (plant.person_torques(self._log_force[i])
                  * plant.joint_velocities(self._log_qvel[i]))
+        mean_applied = [0.5 * (before + after) for before, after in  # floats: 2 values
+                        zip(self._log_applied[i].tolist(), self._applied, strict=True)]
+        positive = sum((p for p in power[_PROXY_COLUMNS].tolist() if p > 0.0), 0.0)
         return Tick(time_s=self._tick / self.config.control_rate_hz, sample=self._sample,
-                    exo_torque_nm=0.5 * (self._log_applied[i] + self._applied),
-                    person_hip_power_w=power[_HIPS],
-                    person_positive_power_w=float(np.maximum(power[_PROXY_COLUMNS], 0.0).sum()),
+                    exo_torque_nm=np.array(mean_applied), person_hip_power_w=power[_HIPS],
+                    person_positive_power_w=positive,
                     support_force_n=plant.support_force(self._log_force[i]),
                     unstable=bool(self._failure), reason=self._failure)
 
