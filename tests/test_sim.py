@@ -9,19 +9,12 @@ import pytest
 
 from exosim.cli import main
 from exosim.exo import ExoSpec
-from exosim.gait import gait_family
 from exosim.model import SIDES, G
 from exosim.sim import METRIC_KEYS, SimConfig, Simulation, build_controller, simulate
 from exosim.subject import DEFAULT_SUBJECT
 
 SECONDS = 4.0
 SETTLE_S = 1.0
-
-
-@pytest.fixture(scope="module")
-def family():
-    """The default subject's cycle at 1.25 m/s, shared by every run here (synthesis ~2 s)."""
-    return gait_family(DEFAULT_SUBJECT, (1.25,))
 
 
 def _config(condition: str, **overrides) -> SimConfig:
