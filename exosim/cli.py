@@ -23,7 +23,7 @@ from controllers.midlevel import AssistanceParams
 from exosim.dynamics import inverse_dynamics
 from exosim.envs.check import check
 from exosim.exo import ExoSpec
-from exosim.files import write_csv_atomic, write_json_atomic, write_text_atomic
+from exosim.files import check_outputs, write_csv_atomic, write_json_atomic, write_text_atomic
 from exosim.gait import reference_gait
 from exosim.gait_figure import gait_cycle_figure
 from exosim.gait_tables import gait_columns, gait_summary
@@ -42,7 +42,13 @@ from exosim.protocols import (
 from exosim.recording import check_path, record
 from exosim.runs import search_report, sweep_report
 from exosim.runs.executors import EXECUTORS, make_executor
-from exosim.runs.search import SPACES, SearchConfig, parse_values, run_search
+from exosim.runs.search import (
+    SPACES,
+    SearchConfig,
+    check_on_ticks,
+    parse_values,
+    run_search,
+)
 from exosim.runs.sweep import (
     DEFAULT_SPEEDS,
     SweepConfig,
@@ -104,6 +110,7 @@ def _subject(args: argparse.Namespace) -> Subject:
 
 def cmd_model(args: argparse.Namespace) -> None:
     """Prints the subject model's summary; optionally writes its self-contained MJCF."""
+    check_outputs(files={"--out": args.out})
     subject = _subject(args)
     built = build(subject, exo=None if args.no_exo else ExoSpec())
     summary = standing_summary(built)
@@ -147,11 +154,7 @@ def _gait_protocol(args: argparse.Namespace) -> SpeedProfile:
     if not seconds * args.rate >= 2:  # also rejects NaN
         raise ValueError(f"--seconds {seconds:g} must be positive and give at least 2 samples "
                          f"at {args.rate:g} Hz")
-    for path in (args.out, args.plot):
-        if path is not None and path.is_dir():
-            raise ValueError(f"{path} is a folder; give a file name")
-    if args.plot is not None and args.plot.resolve() == args.out.resolve():
-        raise ValueError(f"--plot and --out are both {args.out}; give two files")
+    check_outputs(files={"--out": args.out, "--plot": args.plot})
     ignored = {"study": ("--speed", "--seconds"), "short": ("--speed", "--seconds"),
                "start-stop": ("--seconds",)}
     for option in ignored.get(args.protocol, ()):
@@ -211,8 +214,7 @@ def cmd_gait(args: argparse.Namespace) -> None:
 
 def cmd_id(args: argparse.Namespace) -> None:
     """Inverse dynamics of recorded kinematics: summary, optionally the gait columns as CSV."""
-    if args.out is not None and args.out.is_dir():
-        raise ValueError(f"--out {args.out} is a folder; give a file name")
+    check_outputs(files={"--out": args.out}, inputs={"--kinematics": args.kinematics})
     subject = Subject(height_m=args.height, mass_kg=args.mass, sex=args.sex,
                       name=args.kinematics.stem)
     trajectory = trajectory_from_kinematics(read_kinematics(args.kinematics), subject,
@@ -255,6 +257,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     unknown = sorted(set(args.only or ()) - set(SUITES))
     if unknown:
         raise ValueError(f"--only {', '.join(unknown)}: unknown suite; known: {sorted(SUITES)}")
+    check_outputs(files={"--out": args.out})
     results: dict[str, float] = {}
     for name, suite in SUITES.items():
         if args.only and name not in args.only:
@@ -272,6 +275,7 @@ def cmd_dataset(args: argparse.Namespace) -> None:
     from training.data import DatasetConfig, generate  # imports torch
     from training.splits import embedding_figure, study_split
 
+    check_outputs(folders={"--out": args.out})
     config = DatasetConfig(n_subjects=args.subjects, n_male=round(args.subjects * 0.6),
                            seed=args.seed, protocol=args.protocol)
     dataset = generate(config, args.out, workers=args.workers)
@@ -295,6 +299,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         run_experiment,
     )
 
+    check_outputs(folders={"--data": args.data, "--out": args.out})
     config = experiment_config(args.experiment, args.repeats, args.quick, args.seed,
                                tuple(args.methods) if args.methods else None, args.device,
                                args.folds, args.fold)
@@ -314,8 +319,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_estimate(args: argparse.Namespace) -> None:
     """Hip moments estimated from recorded kinematics by trained weights; RMSE when known."""
-    if args.out.is_dir():
-        raise ValueError(f"--out {args.out} is a folder; give a file name")
+    check_outputs(files={"--out": args.out, "--out's metrics": args.out.with_suffix(".json")},
+                  inputs={"--kinematics": args.kinematics, "--weights": args.weights})
     from training.estimate import estimate, write_estimate  # imports torch
 
     result = estimate(read_kinematics(args.kinematics), args.mass, args.height,
@@ -369,14 +374,14 @@ def _simulate_params(args: argparse.Namespace, controller: str) -> tuple[tuple[s
         if value is not None and name not in takes:
             raise ValueError(f"{_SIMULATE_OPTIONS[name]} does not apply to --controller "
                              f"{controller}")
+    if given["delay_s"] is not None:
+        check_on_ticks("--delta", (given["delay_s"],))
     return tuple((name, value) for name, value in given.items() if value is not None)
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
     """One closed-loop treadmill run: prints the per-run results, writes JSON (and CSV)."""
-    for path in (args.out, args.csv):
-        if path is not None and path.is_dir():
-            raise ValueError(f"{path} is a folder; give a file name")
+    check_outputs(files={"--out": args.out, "--csv": args.csv})
     if args.condition != ASSIST_ON and args.controller is not None:
         print(f"exosim simulate: warning: --controller is ignored by --condition "
               f"{args.condition}", file=sys.stderr)
@@ -415,6 +420,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> None:
     """Subject × speed × condition cells on a local pool or Ray: results, summary, plots."""
+    check_outputs(folders={"--out": args.out})
     conditions = _names(args.conditions, "--conditions", CONDITIONS, "not in")
     config = SweepConfig(subjects=resolve_subjects(args.subjects),
                          speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
@@ -451,6 +457,7 @@ _SEARCH_GRIDS = {"k_values": "--k", "delta_values_s": "--delta", "kappa_values_n
 
 def cmd_search(args: argparse.Namespace) -> None:
     """Assistance search: per speed, the (gain, delay) with the largest proxy reduction."""
+    check_outputs(folders={"--out": args.out})
     controllers = _names(args.controller, "--controller", tuple(SPACES),
                          "cannot be searched; allowed:")
     given = {field: (option, getattr(args, option[2:])) for field, option in _SEARCH_GRIDS.items()
@@ -627,7 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_subject_args(rec)
     _add_run_args(rec)
     rec.add_argument("--out", type=Path, required=True,
-                     help="the .rrd file to write, in an existing folder")
+                     help="the .rrd file to write (missing folders are created)")
     rec.set_defaults(func=cmd_record)
 
     sim = commands.add_parser(

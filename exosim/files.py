@@ -4,6 +4,9 @@ Every writer goes through a temporary file in the target's folder (created if mi
 then renamed over the target with `os.replace`; an existing file stays intact if anything fails.
 Files get mode 0o644. Long runs (sweeps, searches, datasets, training) write every result this
 way, so an interrupted run loses nothing it had finished.
+
+`check_outputs` is the one check of a command's output paths, run before any work: the rule for
+every command is that missing folders above an output are created when it is written.
 """
 
 from __future__ import annotations
@@ -109,3 +112,59 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
 def write_figure_atomic(path: str | os.PathLike[str], figure: Any) -> None:
     """Save a matplotlib `figure` as PNG to `path` atomically."""
     _write_atomic(path, lambda handle: figure.savefig(handle, format="png"), binary=True)
+
+
+Paths = Mapping[str, str | os.PathLike[str] | None]
+"""Option name (e.g. "--out") -> path, None where the option was not given."""
+
+
+def check_outputs(*, files: Paths | None = None, folders: Paths | None = None,
+                  inputs: Paths | None = None) -> None:
+    """ValueError unless every output can be written; run before any work, writes nothing.
+
+    Each of `files` (outputs that are files) and `folders` (outputs that are folders) must not be
+    an input or another output, a file output must not be a folder and a folder output not a
+    file, and the nearest existing folder at or above each must be a folder this process can
+    write in (tried with a nameless temporary file). Missing folders above an output are fine:
+    the writers create them.
+    """
+    outputs = {option: (Path(path), is_folder)
+               for paths, is_folder in ((files or {}, False), (folders or {}, True))
+               for option, path in paths.items() if path is not None}
+    given = {option: Path(path) for option, path in (inputs or {}).items() if path is not None}
+    given.update({option: path for option, (path, _) in outputs.items()})
+    options = list(given)
+    for i, option in enumerate(options):
+        for other in options[i + 1:]:
+            if other in outputs and _same_path(given[option], given[other]):
+                raise ValueError(f"{option} and {other} both name {given[other]}; an output must "
+                                 f"not overwrite an input or another output: give another "
+                                 f"{other}")
+    for option, (path, is_folder) in outputs.items():
+        if is_folder and path.exists() and not path.is_dir():
+            raise ValueError(f"{option} {path} is a file; give a folder")
+        if not is_folder and path.is_dir():
+            raise ValueError(f"{option} {path} is a folder; give a file name")
+        _check_writable(option, path if is_folder else path.parent)
+
+
+def _same_path(a: Path, b: Path) -> bool:
+    """Whether `a` and `b` name the same file (links and relative paths resolved)."""
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return a.resolve() == b.resolve()
+
+
+def _check_writable(option: str, folder: Path) -> None:
+    """ValueError unless the nearest existing path at or above `folder` is a writable folder."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{option}: {existing} is a file, not a folder; give a path in a folder")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as error:
+        raise ValueError(f"{option}: cannot write in the folder {existing} "
+                         f"({error.strerror})") from None

@@ -34,7 +34,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from exosim.files import write_bytes_atomic
+from exosim.files import check_outputs, write_bytes_atomic
 from exosim.metabolics import joint_power
 from exosim.model import HIP_FLEXION_JOINTS, SIDES, HumanoidModel, build
 from exosim.sim import SimResult
@@ -216,17 +216,13 @@ def blueprint(result: SimResult) -> rrb.Blueprint:
 
 
 def check_path(path: str | Path) -> None:
-    """Raises ValueError unless `path` can take a recording: a `.rrd` name in an existing folder
-    (checked before a run, so that a bad name fails at once)."""
+    """Raises ValueError unless `path` can take a recording: a `.rrd` name that
+    `exosim.files.check_outputs` accepts (checked before a run, so that a bad name fails at
+    once; missing folders are created)."""
     path = Path(path)
     if path.suffix != SUFFIX:
         raise ValueError(f"recording path {path} must end in {SUFFIX}")
-    if path.is_dir():
-        raise ValueError(f"recording path {path} is a folder; give a file name ending in "
-                         f"{SUFFIX}")
-    if not path.parent.is_dir():
-        raise ValueError(f"recording path {path}: folder {path.parent} does not exist; "
-                         f"create it first")
+    check_outputs(files={"recording path": path})
 
 
 def record(result: SimResult, path: str | Path, built: HumanoidModel | None = None) -> Path:
@@ -234,13 +230,14 @@ def record(result: SimResult, path: str | Path, built: HumanoidModel | None = No
 
     Args:
         result: the run; each of its N ticks becomes a frame on the `sim_time` timeline.
-        path: the `.rrd` file to write, in an existing folder; an existing file is replaced.
+        path: the `.rrd` file to write (missing folders are created); an existing file is
+            replaced.
         built: the model whose positions `result.qpos` holds; by default the one `exosim.sim`
             simulates: the subject on the treadmill, wearing the exo unless the condition is
             no-exo.
 
     Raises:
-        ValueError: `path` does not end in `.rrd`, is a folder or lies in a missing folder;
+        ValueError: `path` does not end in `.rrd`, is a folder or cannot be written;
             `result` has fewer than 2 ticks or positions of another model. Nothing is written.
     """
     path = Path(path)

@@ -208,14 +208,15 @@ def test_belt_marks_travel_at_belt_speed(run, recording):
 
 @pytest.mark.parametrize(("name", "message"), [
     ("run.txt", "must end in .rrd"),
-    ("missing/run.rrd", "does not exist; create it first"),
+    ("file/run.rrd", "is a file, not a folder"),
     ("folder.rrd", "is a folder"),
 ])
 def test_bad_output_path_is_refused(run, built, tmp_path, name, message):
     (tmp_path / "folder.rrd").mkdir()
+    (tmp_path / "file").write_text("")
     with pytest.raises(ValueError, match=message):
         record(run[0], tmp_path / name, built)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.rrd"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "folder.rrd"]
 
 
 def test_positions_of_another_model_are_refused(run, tmp_path):

@@ -172,12 +172,6 @@ class CellStore:
             "run": run_identity(run), "result": result.to_dict()})
 
 
-def check_out_folder(folder: Path) -> None:
-    """ValueError unless `folder` is missing or a folder (nothing is written)."""
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"--out {folder} is a file; give a folder")
-
-
 def check_speeds(owner: str, speeds_m_s: tuple[float, ...]) -> tuple[float, ...]:
     """`speeds_m_s` rounded to `DECIMALS`, after checking they are non-empty, distinct and in
     [0.5, 1.85] m/s; `owner` (e.g. "SweepConfig.speeds_m_s") names them in the error."""

@@ -38,7 +38,7 @@ import numpy as np
 from tqdm import tqdm
 
 from exosim.control import make_controller
-from exosim.files import write_json_atomic
+from exosim.files import check_outputs, write_json_atomic
 from exosim.gait import GaitFamily
 from exosim.runs import cells, grids
 from exosim.runs.cells import CellResult, cell_key
@@ -119,9 +119,13 @@ def _control_period_s() -> float:
     return 1.0 / SimConfig.control_rate_hz
 
 
-def _on_ticks(delay_s: float) -> bool:
-    ticks = delay_s / _control_period_s()
-    return abs(ticks - round(ticks)) < 1e-6
+def check_on_ticks(option: str, delays_s: tuple[float, ...]) -> None:
+    """ValueError naming `option` unless every delay, s, is a whole number of control ticks."""
+    period = _control_period_s()
+    off_tick = [d for d in delays_s if abs(d / period - round(d / period)) >= 1e-6]
+    if off_tick:
+        raise ValueError(f"{option}: {off_tick} s are not whole control ticks ({period:g} s at "
+                         f"{SimConfig.control_rate_hz:g} Hz)")
 
 
 @dataclass(frozen=True)
@@ -181,11 +185,7 @@ class SearchConfig:
             object.__setattr__(self, name, tuple(sorted(values)))
         for space, _, delays in {(SPACES[c], *self._grid_fields(SPACES[c]))
                                  for c in self.controllers}:
-            off_tick = [d for d in delays if not _on_ticks(d)]
-            if off_tick:
-                raise ValueError(f"{space.delay_option}: {off_tick} s are not whole control "
-                                 f"ticks ({_control_period_s():g} s at "
-                                 f"{SimConfig.control_rate_hz:g} Hz)")
+            check_on_ticks(space.delay_option, delays)
         for controller in self.controllers:
             self._check_accepted(controller)
 
@@ -403,11 +403,11 @@ def run_search(config: SearchConfig, folder: str | Path, executor: Executor | No
         progress: progress bars, one step per run.
 
     Raises:
-        ValueError: `folder` is a file.
+        ValueError: `folder` is a file or cannot be written (`exosim.files.check_outputs`).
     """
     start = time.perf_counter()
     folder = Path(folder)
-    cells.check_out_folder(folder)
+    check_outputs(folders={"--out": folder})
     write_json_atomic(folder / CONFIG_FILE, config.to_dict())
     found = _Cells(cells.CellStore(folder), config.subject, executor or LocalExecutor(),
                    progress, {})

@@ -39,14 +39,13 @@ from tqdm import tqdm
 
 from exosim.cohort import sample_cohort
 from exosim.control import available_controllers, make_controller
-from exosim.files import write_bytes_atomic, write_json_atomic
+from exosim.files import check_outputs, write_bytes_atomic, write_json_atomic
 from exosim.protocols import SPEED_RANGE_M_S
 from exosim.runs.cells import (
     NO_CONTROLLER,
     CellResult,
     CellStore,
     cell_key,
-    check_out_folder,
     check_seconds,
     check_speeds,
     error_result,
@@ -237,7 +236,7 @@ def run_group(cells: tuple[Cell, ...], record: bool = False) -> tuple[CellResult
 # --- the output folder ---------------------------------------------------------------------------
 def _check_folder(folder: Path, config: SweepConfig) -> None:
     """Check that `folder` is missing, empty or holds this sweep; nothing is written."""
-    check_out_folder(folder)
+    check_outputs(folders={"--out": folder})
     path = folder / CONFIG_FILE
     wanted = config.to_dict()
     if path.exists():

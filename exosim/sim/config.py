@@ -13,12 +13,19 @@ from typing import Any
 
 from exosim.control import available_controllers
 from exosim.exo import ExoSpec
+from exosim.protocols import SPEED_RANGE_M_S
 from exosim.subject import DEFAULT_SUBJECT, Subject
 
 CONDITIONS = ("no-exo", "assist-off", "assist-on")
 NO_EXO, ASSIST_OFF, ASSIST_ON = CONDITIONS
 PHYSICS_RATE_RANGE_HZ = (500.0, 20000.0)
 CONTROL_RATE_RANGE_HZ = (50.0, 1000.0)
+MAX_TICKS = 360_000
+"""Most control ticks of one run (an hour at 100 Hz), checked before anything is allocated: each
+tick keeps about `_BYTES_PER_TICK` of arrays, so a run at the cap holds about 0.7 GB."""
+_BYTES_PER_TICK = 2_000
+"""Arrays kept per control tick, bytes: the reference trajectory (~540), its targets (~200) and
+the logs (~680) of the default model, rounded up."""
 
 
 @dataclass(frozen=True)
@@ -29,7 +36,8 @@ class SimConfig:
         subject: the person (its seed also picks the gait style).
         protocol: "constant", "study", "start-stop" or "short" (`exosim.protocols.make_protocol`).
         speed_m_s: belt speed of "constant" and the held speed of "start-stop", m/s.
-        seconds: duration of "constant" (and the hold of "start-stop"), s.
+        seconds: duration of "constant" (and the hold of "start-stop"), s; at most
+            `MAX_TICKS` control ticks.
         condition: "no-exo", "assist-off" (exo worn, zero command) or "assist-on".
         controller: registered controller name (`exosim.control.make_controller`) for assist-on.
         controller_params: keyword parameters of the controller, as (name, value) pairs.
@@ -71,7 +79,16 @@ class SimConfig:
             raise ValueError(f"SimConfig.physics_rate_hz = {self.physics_rate_hz!r} Hz must be a "
                              f"whole multiple of control_rate_hz = {self.control_rate_hz!r} Hz")
         _check_range("adaptation", self.adaptation, (0.0, 1.0), "")
+        _check_range("speed_m_s", self.speed_m_s, SPEED_RANGE_M_S, "m/s")
         _check_range("seconds", self.seconds, (0.0, math.inf), "s")
+        ticks = self.seconds * self.control_rate_hz
+        if ticks > MAX_TICKS:
+            raise ValueError(
+                f"SimConfig.seconds = {self.seconds!r} s is {ticks:.3g} control ticks at "
+                f"{self.control_rate_hz:g} Hz, about {ticks * _BYTES_PER_TICK / 1e9:.3g} GB of "
+                f"arrays; a run keeps at most {MAX_TICKS} ticks "
+                f"({MAX_TICKS / self.control_rate_hz:g} s at this rate, about "
+                f"{MAX_TICKS * _BYTES_PER_TICK / 1e9:.1g} GB)")
         _check_range("settle_s", self.settle_s, (0.0, math.inf), "s")
         _check_range("stiffness_scale", self.stiffness_scale, (0.0, math.inf), "")
         if self.stiffness_scale == 0:
@@ -102,8 +119,11 @@ class SimConfig:
 
 
 def _check_range(name: str, value: float, allowed: tuple[float, float], unit: str) -> None:
+    """ValueError naming `name` unless `value` is a number (not a bool) in `allowed`."""
     low, high = allowed
-    if isinstance(value, bool) or not isinstance(value, int | float) \
-            or not low <= value <= high:  # also rejects NaN
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"SimConfig.{name} = {value!r} must be a number (int or float), not "
+                         f"{type(value).__name__}")
+    if not low <= value <= high:  # also rejects NaN
         raise ValueError(f"SimConfig.{name} = {value!r} {unit} must lie in [{low}, {high}] {unit}")
 
