@@ -422,6 +422,50 @@ def fit_all(data: Path) -> tuple[dict, list[str], dict, dict]:
 # --------------------------------------------------------------------------------------------------
 
 
+def _read_sto(path: Path) -> dict[str, np.ndarray]:
+    """Columns of an OpenSim .mot/.sto file (header up to `endheader`), by name."""
+    lines = path.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.strip() == "endheader") + 1
+    names = lines[start].split()
+    values = np.array([[float(x) for x in line.split()] for line in lines[start + 1:]
+                       if line.strip()])
+    return dict(zip(names, values.T, strict=True))
+
+
+def subject01_rows(folder: Path) -> list[tuple]:
+    """OpenSim subject01's one complete stride per leg (foot strike to foot strike, from the
+    events in subject.json), averaged over the two legs, 51 points: its inverse dynamics' hip,
+    knee and ankle moments (Nm/kg, knee flipped to + flexion) and its force plates' vertical and
+    fore-aft ground force (BW). `sd` is the SD between the two strides."""
+    meta = json.loads((folder / "subject.json").read_text())
+    mass = meta["total_mass_kg"]
+    moments = _read_sto(folder / "subject01_walk_ID.sto")
+    plates = _read_sto(folder / "subject01_walk_grf.mot")
+    events = meta["grf"]["foot_events_from_vertical_grf_20N"]
+    pct = np.linspace(0.0, 100.0, 51)
+    # (variable, column per side given its OpenSim side letter, source table, scale, unit)
+    specs = [
+        ("hip_flexion_moment", "hip_flexion_{}_moment", moments, 1.0 / mass, "Nm/kg"),
+        ("knee_flexion_moment", "knee_angle_{}_moment", moments, -1.0 / mass, "Nm/kg"),
+        ("ankle_dorsiflexion_moment", "ankle_angle_{}_moment", moments, 1.0 / mass, "Nm/kg"),
+        ("grf_vertical", "{}ground_force_vy", plates, 1.0 / (mass * G), "BW"),
+        ("grf_fore_aft", "{}ground_force_vx", plates, 1.0 / (mass * G), "BW"),
+    ]
+    plate_prefix = {"r": "", "l": "1_"}  # ground_* act on calcn_r, 1_ground_* on calcn_l
+    rows = []
+    for variable, column, table, scale, unit in specs:
+        strides = []
+        for side, name in (("r", "right"), ("l", "left")):
+            first, last = events[name]["foot_strikes_s"]
+            key = column.format(plate_prefix[side] if table is plates else side)
+            t = table["time"]
+            strides.append(scale * np.interp(first + pct / 100 * (last - first), t, table[key]))
+        mean, sd = np.mean(strides, 0), np.std(strides, 0)
+        rows += [("opensim_subject01", variable, "trial", math.nan, p, m, d, unit)
+                 for p, m, d in zip(pct, mean, sd, strict=True)]
+    return rows
+
+
 def write_bands(data: Path, b_map: dict, bt: dict, path: Path) -> int:
     """Comparison bands in the humanoid's names and signs; returns the number of rows."""
     rows: list[tuple] = []
@@ -443,7 +487,9 @@ def write_bands(data: Path, b_map: dict, bt: dict, path: Path) -> int:
         ("moments", "Ankle Dorsi/Plantarflexion", "Ankle", "ankle_dorsiflexion_moment", -1.0, 1.0,
          "Nm/kg"),
         ("grf", "Vertical", "Vertical", "grf_vertical", 1.0, 1.0 / G, "BW"),
+        ("grf", "Anterior/Posterior", "Horizontal", "grf_fore_aft", 1.0, 1.0 / G, "BW"),
         ("powers", "Hip", "Hip", "hip_power", 1.0, 1.0, "W/kg"),
+        ("powers", "Knee", "Knee", "knee_power", 1.0, 1.0, "W/kg"),
         ("powers", "Ankle", "Ankle", "ankle_power", 1.0, 1.0, "W/kg"),
     ]  # fmt: skip
     for file, s_label, w_label, name, sign, w_scale, unit in specs:
@@ -461,6 +507,7 @@ def write_bands(data: Path, b_map: dict, bt: dict, path: Path) -> int:
                 ("winter_adults", name, c, math.nan, p, sign * w_scale * m, w_scale * s, unit)
                 for p, m, s in zip(pct, mean, sd, strict=True)
             ]
+    rows += subject01_rows(data / "opensim_subject01")
     with path.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(("source", "variable", "speed_label", "speed_star", "pct", "mean", "sd", "unit"))

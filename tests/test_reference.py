@@ -176,6 +176,18 @@ def test_normative_grf_and_power():
         assert band.mean[(band.pct >= 50) & (band.pct <= 70)].max() > 0.3  # H3 pull-off
 
 
+def test_normative_ground_forces_balance_over_the_stride():
+    # Steady walking: one foot's vertical impulse over a stride is half the body weight's, its
+    # fore-aft impulse about zero (braking first, then propulsion): checks units, signs and the
+    # mass normalisation of every source (subject01: force plates / 72.6 kg).
+    for vertical, fore_aft in zip(ref.normative_bands("grf_vertical"),
+                                  ref.normative_bands("grf_fore_aft"), strict=True):
+        assert (vertical.source, vertical.speed_label) == (fore_aft.source, fore_aft.speed_label)
+        assert np.mean(vertical.mean[:-1]) == pytest.approx(0.5, abs=0.04)
+        assert abs(np.mean(fore_aft.mean[:-1])) < 0.015
+        assert fore_aft.mean[(fore_aft.pct >= 4) & (fore_aft.pct <= 14)].max() < 0  # braking
+
+
 def test_normative_bands_structure():
     assert {"hip_flexion", "knee_flexion", "ankle_dorsiflexion", "hip_flexion_moment",
             "grf_vertical", "hip_power"} <= set(ref.normative_variables())  # fmt: skip
@@ -184,7 +196,8 @@ def test_normative_bands_structure():
             assert b.pct.shape == b.mean.shape == b.sd.shape
             assert b.pct[0] == 0 and b.pct[-1] == 100
             assert np.all(b.sd >= 0)
-            assert math.isnan(b.speed_star) == (b.source == "winter_adults")
+            assert math.isnan(b.speed_star) == (b.source in ("winter_adults",
+                                                              "opensim_subject01"))
     with pytest.raises(KeyError):
         ref.normative_bands("no_such_variable")
 
