@@ -143,8 +143,9 @@ def worst_rows(checks: list[SpeedCheck], speeds_m_s: tuple[float, ...]) -> list[
             "vGRF peak error BW (worst)": max(
                 max(abs(s.peak1_bw - r["winter_peak1_bw"]), abs(s.peak2_bw - r["winter_peak2_bw"]))
                 for s, r in shapes),
-            "residual BW (worst)": max(c.residual_force_rms_bw for c in at),
-            "residual Nm/kg (worst)": max(c.residual_moment_rms_nm_per_kg for c in at),
+            "residual BW / Nm/kg (worst)":
+                f"{max(c.residual_force_rms_bw for c in at):.3f} / "
+                f"{max(c.residual_moment_rms_nm_per_kg for c in at):.3f}",
         })
     return rows
 
