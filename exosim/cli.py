@@ -230,19 +230,22 @@ def cmd_id(args: argparse.Namespace) -> None:
             ("coordinates not in the file (set to 0)", ", ".join(info["missing"]) or "none")]
     for k, side in enumerate(SIDES):
         strides = ~np.isnan(trajectory.phase[:, k])  # samples of complete strides
-        if not strides.any():
-            rows.append((f"{side}: complete strides", "0"))
-            continue
+        if strides.any():
+            rows.append((f"{side}: complete strides (stance fraction)",
+                         f"{info['strides'][side]} ({info['stance_fraction'][side]:.2f})"))
+        else:  # a single step: its peaks
+            rows.append((f"{side}: complete strides", "0 (peaks over the whole record)"))
+            strides[:] = True
         hip = columns[f"hip_flexion_moment_{side}_nm_per_kg"][strides]
         grf = columns[f"grf_vertical_{side}_bw"][strides]
-        rows += [(f"{side}: complete strides (stance fraction)",
-                  f"{info['strides'][side]} ({info['stance_fraction'][side]:.2f})"),
-                 (f"{side}: hip moment peaks extension / flexion, Nm/kg",
+        rows += [(f"{side}: hip moment peaks extension / flexion, Nm/kg",
                   f"{hip.min():+.3f} / {hip.max():+.3f}"),
                  (f"{side}: vertical GRF peak, BW", f"{grf.max():.3f}")]
     rows += [("residual force RMS, BW", f"{summary['residual_force_rms_bw']:.2e}"),
              ("residual moment RMS, Nm/kg", f"{summary['residual_moment_rms_nm_per_kg']:.4f}")]
     print(f"Recorded kinematics {args.kinematics} on subject {subject.label}")
+    if info["ignored"]:
+        print(f"ignored columns (no coordinate of exosim's model): {', '.join(info['ignored'])}")
     print(tabulate(rows, headers=("quantity (peaks over complete strides)", "value"),
                    tablefmt="github"))
     if args.out:

@@ -50,6 +50,9 @@ COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
 FREE_MOMENT_SD_NM_PER_KG = 0.05
 COP_PRIOR_START, COP_PRIOR_END = 0.1, 0.95  # CoP prior along the sole, heel = 0, toe = 1
 STANDING_AFTER_S = 0.4  # double support longer than this is standing
+# Stance time taken for a stance the record cuts off when it holds no complete one to compare
+# with (a single step), s: 62 % of a 1.05 s stride, adults walking at about 1.2 m/s.
+TYPICAL_STANCE_S = 0.65
 SHARE_SD = 0.3  # how far moment balance may move a double-support load share
 # Height of the virtual pivot point above the CoM, m. Tuned on OpenSim's subject01 (measured
 # forces): the hip-moment correlation is 0.85 / 0.88 (left / right) with the forces leaning toward
@@ -262,20 +265,21 @@ def _has_passive_forces(model: mujoco.MjModel) -> bool:
                 or np.any(model.body_gravcomp) or model.opt.density or model.opt.viscosity)
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _runs(mask: np.ndarray, typical: int = 0,
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The runs of True in `mask` (T,): start, stop (exclusive) and length of each run, and for
     each True sample (in order) the fraction of its run elapsed at the sample's centre,
     (i - start + 0.5) / length.
 
     A run cut off by the start or the end of `mask` is taken to last as long as the runs inside
-    it do (their median, if that is longer), its elapsed fraction counted from the end it has:
-    a trajectory that starts or stops mid-stance is not a shorter stance."""
+    it do (their median; `typical` samples where none is inside), if that is longer, its elapsed
+    fraction counted from the end it has: a trajectory that starts or stops mid-stance is not a
+    shorter stance."""
     start, stop = true_runs(mask)
     length = stop - start
     inside = (start > 0) & (stop < len(mask))
-    if inside.any():
-        typical = np.median(length[inside])
-        length = np.where(inside, length, np.maximum(length, typical))
+    typical = np.median(length[inside]) if inside.any() else typical
+    length = np.where(inside, length, np.maximum(length, typical))
     run = np.repeat(np.arange(len(start)), stop - start)
     sample = np.flatnonzero(mask)
     from_start = (start == 0) & (stop < len(mask))  # cut off at its beginning
@@ -476,11 +480,13 @@ def _share_shift(force: np.ndarray, moment: np.ndarray, shares: np.ndarray, prio
         np.concatenate([upper, shares[:, 1:]], 1))[:, -1]
 
 
-def stance_progress(stance: np.ndarray) -> np.ndarray:
-    """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike)."""
+def stance_progress(stance: np.ndarray, typical: int = 0) -> np.ndarray:
+    """(T, 2) fraction of each foot's current stance that has elapsed (0 at heel strike); a
+    stance the record cuts off lasts at least `typical` samples where the foot has no complete
+    one (`_runs`)."""
     progress = np.zeros(stance.shape)
     for k in range(2):
-        progress[stance[:, k], k] = _runs(stance[:, k])[3]
+        progress[stance[:, k], k] = _runs(stance[:, k], typical)[3]
     return progress
 
 
@@ -511,7 +517,7 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     ends = found.site_pos[:, [[model.site(f"sole_{e}_{s}").id for s in SIDES]
                               for e in ("heel", "toe")]]  # (T, heel / toe, side, 3)
     sole = _Soles.along_belt(ends[:, 0], ends[:, 1])
-    progress = stance_progress(trajectory.stance)
+    progress = stance_progress(trajectory.stance, round(TYPICAL_STANCE_S * trajectory.rate_hz))
     along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
     prior = sole.point(along * sole.length, np.zeros_like(along))  # (T, 2, 3), on the belt
     shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])

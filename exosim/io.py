@@ -373,7 +373,8 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
     come from a not-a-knot cubic spline through the samples (`scipy.interpolate.CubicSpline`).
     Then, unless `cutoff_hz` is None, a Butterworth low-pass runs forward and backward
     (`scipy.signal.butter` + `filtfilt`; the ends are padded by point reflection over one cut-off
-    period, rate_hz / cutoff_hz samples, which keeps the end values). `order` is the total
+    period, rate_hz / cutoff_hz samples, which keeps the end values, after the line through the
+    end values is subtracted, so that a steady drift passes unchanged). `order` is the total
     order of that zero-lag filter: each pass has order `order // 2` (default 4 = the gait-analysis
     "4th-order zero-lag Butterworth", 2nd order per pass). `cutoff_hz` is each pass's -3 dB
     frequency, so the gain of both passes there is 0.5 (no cut-off correction). The default 6 Hz is
@@ -412,7 +413,11 @@ def resample_and_filter(kin: Kinematics, rate_hz: float,
     if cutoff_hz is not None:
         b, a = butter(order // 2, cutoff_hz, fs=rate_hz)
         padlen = min(int(np.ceil(rate_hz / cutoff_hz)), n - 1)
-        values = filtfilt(b, a, values, axis=0, padtype="odd", padlen=padlen)
+        # The line through the end values is taken out before filtering and put back after: the
+        # filter's start-up transient would otherwise bend a steady drift such as an overground
+        # walk's advancing pelvis_tx at the record's ends (0.7 m/s^2 at 1.2 m/s).
+        trend = values[0] + np.outer((time - t0) / (time[-1] - t0), values[-1] - values[0])
+        values = trend + filtfilt(b, a, values - trend, axis=0, padtype="odd", padlen=padlen)
     resampled = {name: values[:, k].copy() for k, name in enumerate(series)}
     return Kinematics(time_s=time,
                       coordinates={name: resampled[name] for name in kin.coordinates},

@@ -11,14 +11,20 @@ Steps of `trajectory_from_kinematics`:
    is shifted until the lowest contact sphere over the whole record just touches the floor
    (z = 0), by MuJoCo forward kinematics on the subject's model.
 4. Stance per foot: its lowest point — the bottoms of its contact spheres or its sole's toe end
-   (site `sole_toe_*`) — is within `CONTACT_HEIGHT_M` of the floor and slides less than
-   `CONTACT_SLIP_M_S` against the belt (horizontal velocity minus the belt's, the belt's taken
-   as the median backward speed of the feet's lowest points while near the floor: ~0
-   overground). Then swing gaps shorter than `MIN_SWING_S` are closed and stance runs shorter
-   than `MIN_STANCE_S` dropped (runs touching the record's ends are kept).
+   (site `sole_toe_*`) — is within `CONTACT_HEIGHT_M` of that foot's own floor and slides less
+   than `CONTACT_SLIP_M_S` against the belt (horizontal velocity minus the belt's, the belt's
+   taken as the median backward speed of the feet's lowest points while near their floors: ~0
+   overground). A foot's floor is the `FLOOR_PERCENTILE` percentile of its spheres' lowest
+   bottom over the record (the toe end is left out: it dips below the floor as the rigid foot
+   rolls over it), so that a foot which another model's geometry puts higher or lower than the
+   other still finds its stance. Then swing gaps shorter than `MIN_SWING_S` are closed and
+   stance runs shorter than `MIN_STANCE_S` dropped (runs touching the record's ends are kept).
 5. `belt_speed_m_s`: the mean backward speed of the stance feet's lowest points, constant.
    Phase per leg: 0 at each detected heel strike, rising linearly to 1 at the next; NaN before
-   the first and from the last heel strike on (no complete stride there).
+   the first and from the last heel strike on (no complete stride there: a single step, one
+   foot-off to the next, has phase NaN throughout and still has its stance and moments).
+Columns of the record that are no coordinate of exosim's model (arms, mtp, knee_angle_*_beta,
+...) are listed in `info["ignored"]`.
 
 Thresholds, measured on OpenSim subject01 (treadmill walk, force-plate events from its GRF file):
 another model's kinematics put this model's stance foot up to ~17 mm above the floor level
@@ -49,8 +55,9 @@ from exosim.strides import true_runs
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES, INDEX, Trajectory
 
-CONTACT_HEIGHT_M = 0.04  # a foot's lowest point at most this far above the floor, m
+CONTACT_HEIGHT_M = 0.04  # a foot's lowest point at most this far above its floor, m
 CONTACT_SLIP_M_S = 0.5  # and sliding at most this fast against the belt, m/s
+FLOOR_PERCENTILE = 5.0  # a foot's floor: this percentile of its lowest point's height, %
 MIN_STANCE_S = 0.1  # shorter stance runs are dropped, s
 MIN_SWING_S = 0.1  # shorter swing gaps are closed, s
 
@@ -93,6 +100,20 @@ def _debounce(mask: np.ndarray, min_on: int, min_off: int) -> np.ndarray:
     return out
 
 
+def _stance_from_motion(height_m: np.ndarray, velocity_m_s: np.ndarray, rate_hz: float,
+                        ) -> tuple[np.ndarray, float]:
+    """(T, 2) stance of each foot from its lowest point's height above its own floor (T, 2), m,
+    and velocity (T, 2, 3), m/s (step 4 of the module docstring), and the belt speed the slip is
+    measured against, m/s."""
+    near = height_m < CONTACT_HEIGHT_M
+    belt = float(np.median(-velocity_m_s[..., 0][near]))
+    slip = np.hypot(velocity_m_s[..., 0] + belt, velocity_m_s[..., 1])
+    contact = near & (slip < CONTACT_SLIP_M_S)
+    min_on, min_off = (round(s * rate_hz) for s in (MIN_STANCE_S, MIN_SWING_S))
+    stance = np.stack([_debounce(contact[:, k], min_on, min_off) for k in range(2)], axis=1)
+    return stance, belt
+
+
 def _heel_strikes(stance: np.ndarray) -> np.ndarray:
     """Indices of the first samples of one foot's stance runs (not one at the record's start)."""
     return np.flatnonzero(stance[1:] & ~stance[:-1]) + 1
@@ -107,7 +128,8 @@ def _phase(strikes: np.ndarray, n: int) -> np.ndarray:
 
 
 def trajectory_from_kinematics(kin: Kinematics, subject: Subject, rate_hz: float = 100.0,
-                               cutoff_hz: float | None = DEFAULT_CUTOFF_HZ) -> Trajectory:
+                               cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
+                               built: HumanoidModel | None = None) -> Trajectory:
     """The `Trajectory` of recorded kinematics on `subject`'s model (see the module docstring).
 
     Args:
@@ -115,15 +137,19 @@ def trajectory_from_kinematics(kin: Kinematics, subject: Subject, rate_hz: float
         subject: the person whose model carries the motion.
         rate_hz: sampling rate of the result, Hz.
         cutoff_hz: low-pass cut-off of the zero-lag Butterworth filter, Hz; None: no filter.
+        built: the model the feet are posed on; default `build(subject, exo=None,
+            scene="none")`.
 
     Returns:
-        The trajectory; `info` holds `source`, `missing` (coordinates set to 0), `cutoff_hz`,
-        `vertical_offset_m` (added to pelvis_z), `belt_speed_m_s`, `strides` (complete strides
-        per leg) and `stance_fraction` (per leg, over its complete strides).
+        The trajectory; `info` holds `source`, `missing` (coordinates set to 0), `ignored` (the
+        record's other columns, e.g. arms, mtp, knee_angle_*_beta), `cutoff_hz`,
+        `vertical_offset_m` (added to pelvis_z), `floor_m` (per leg, the floor level of step 4),
+        `belt_speed_m_s`, `strides` (complete strides per leg, 0 in a single step) and
+        `stance_fraction` (per leg, over its complete strides; None without one).
 
     Raises:
-        ValueError: the sagittal hip angles are missing, a bad rate or cut-off, a foot that never
-            touches the floor, or no complete stride (two heel strikes of one foot).
+        ValueError: the sagittal hip angles are missing, a bad rate or cut-off, or neither foot
+            ever touches its floor.
     """
     absent = [name for name in DEFAULT_REQUIRED if name not in kin.coordinates]
     if absent:
@@ -140,38 +166,32 @@ def trajectory_from_kinematics(kin: Kinematics, subject: Subject, rate_hz: float
                             belt_speed_m_s=np.zeros(n), phase=np.full((n, 2), np.nan),
                             stance=np.zeros((n, 2), bool), subject=subject, rate_hz=rate_hz)
 
-    points, velocities = _foot_points(build(subject, exo=None, scene="none"), trajectory)
+    built = build(subject, exo=None, scene="none") if built is None else built
+    points, velocities = _foot_points(built, trajectory)
     offset = -float(points[:, :, :3, 2].min())
     q[:, INDEX["pelvis_z"]] += offset
     points[..., 2] += offset
     lowest = points[..., 2].argmin(axis=2)[..., None, None]  # (T, 2, 1, 1)
     height = np.take_along_axis(points, lowest, axis=2)[:, :, 0, 2]  # (T, 2)
     velocity = np.take_along_axis(velocities, lowest, axis=2)[:, :, 0]  # (T, 2, 3)
-    near = height < CONTACT_HEIGHT_M
-    belt = float(np.median(-velocity[..., 0][near]))
-    slip = np.hypot(velocity[..., 0] + belt, velocity[..., 1])
-    contact = near & (slip < CONTACT_SLIP_M_S)
-    min_on, min_off = (round(s * rate_hz) for s in (MIN_STANCE_S, MIN_SWING_S))
-    stance = np.stack([_debounce(contact[:, k], min_on, min_off) for k in range(2)], axis=1)
-    for k, side in enumerate(SIDES):
-        if not stance[:, k].any():
-            raise ValueError(f"{kin.source}: no stance detected for foot_{side}: its lowest "
-                             f"point never comes within {CONTACT_HEIGHT_M * 1000:.0f} mm of the "
-                             f"floor sliding under {CONTACT_SLIP_M_S} m/s")
+    # The floor from the spheres only: the toe end dips below it as the rigid foot rolls over.
+    floor = np.percentile(points[:, :, :3, 2].min(axis=2), FLOOR_PERCENTILE, axis=0)  # (2,)
+    stance, belt = _stance_from_motion(height - floor, velocity, rate_hz)
+    if not stance.any():
+        raise ValueError(f"{kin.source}: no stance detected: neither foot's lowest point comes "
+                         f"within {CONTACT_HEIGHT_M * 1000:.0f} mm of its floor (its "
+                         f"{FLOOR_PERCENTILE:g}th-percentile height) sliding under "
+                         f"{CONTACT_SLIP_M_S} m/s against the belt ({belt:.2f} m/s)")
     strikes = [_heel_strikes(stance[:, k]) for k in range(2)]
     strides = {side: max(len(strikes[k]) - 1, 0) for k, side in enumerate(SIDES)}
-    if not any(strides.values()):
-        found = {side: time[strikes[k]].round(3).tolist() for k, side in enumerate(SIDES)}
-        raise ValueError(f"{kin.source}: the {time[-1] - time[0]:.3f} s record holds no "
-                         f"complete stride (two heel strikes of one foot); heel strikes at "
-                         f"{found} s")
     phase = np.stack([_phase(strikes[k], n) for k in range(2)], axis=1)
     belt_speed = float(np.mean(-velocity[..., 0][stance]))
     covered = ~np.isnan(phase)
     info = {"protocol": "recorded", "source": kin.source,
             "missing": [name for name in COORDINATES if name not in kin.coordinates],
-            "cutoff_hz": cutoff_hz, "vertical_offset_m": offset, "belt_speed_m_s": belt_speed,
-            "strides": strides,
+            "ignored": list(kin.extras), "cutoff_hz": cutoff_hz, "vertical_offset_m": offset,
+            "floor_m": dict(zip(SIDES, floor.tolist(), strict=True)),
+            "belt_speed_m_s": belt_speed, "strides": strides,
             "stance_fraction": {side: float(stance[covered[:, k], k].mean())
                                 if covered[:, k].any() else None
                                 for k, side in enumerate(SIDES)}}

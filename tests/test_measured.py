@@ -9,9 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from exosim.io import Kinematics, read_kinematics, read_opensim_table
+from exosim.dynamics import inverse_dynamics
+from exosim.io import DEFAULT_CUTOFF_HZ, Kinematics, read_kinematics, read_opensim_table
 from exosim.measured import trajectory_from_kinematics
-from exosim.model import FOOT_CONTACTS, SIDES, build
+from exosim.model import FOOT_CONTACTS, SIDES, HumanoidModel, build
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES
 
@@ -73,13 +74,14 @@ def test_spline_derivatives_agree_with_finite_differences(trajectory):
         assert error.max() < 0.05, COORDINATES[int(np.argmax(error))]
 
 
-def test_short_record_or_missing_hips_is_a_clear_error():
+def test_missing_hips_or_no_stance_is_a_clear_error():
     kin = read_kinematics(IK)
-    head = kin.time_s < 0.8
-    short = Kinematics(kin.time_s[head], {k: v[head] for k, v in kin.coordinates.items()}, {},
-                       "short")
-    with pytest.raises(ValueError, match="no complete stride"):
-        trajectory_from_kinematics(short, SUBJECT)
+    # The whole body shaken fore and aft at 2 Hz, +-0.5 m: the feet slide at up to 6 m/s and
+    # never stay slow for the shortest stance.
+    shaken = {**kin.coordinates,
+              "pelvis_x": kin.coordinates["pelvis_x"] + 0.5 * np.sin(4 * np.pi * kin.time_s)}
+    with pytest.raises(ValueError, match="no stance detected: neither foot's lowest point"):
+        trajectory_from_kinematics(Kinematics(kin.time_s, shaken, {}, "shaken"), SUBJECT)
     hipless = Kinematics(kin.time_s, {k: v for k, v in kin.coordinates.items()
                                       if not k.startswith("hip")}, {}, "hipless")
     with pytest.raises(ValueError, match=r"missing coordinates .*hip_flexion_l"):
@@ -142,3 +144,125 @@ def test_comparison_with_opensim_inverse_dynamics():
         # agreement is far closer (r 0.92 / 0.98).
         assert comparison[f"correlation_{side}"] > 0.7
         assert comparison[f"rmse_{side}_nm_per_kg"] < 0.6
+
+
+# Records of other labs' models, made from subject01 (generated here, not measured).
+SAGITTAL = tuple(f"{joint}_{side}" for joint in ("hip_flexion", "knee_flexion",
+                                                  "ankle_dorsiflexion") for side in SIDES)
+# Rajagopal-2016-style columns exosim has no coordinate for (moving, so that using them shows).
+FULL_BODY_EXTRAS = ("knee_angle_r_beta", "knee_angle_l_beta", "mtp_angle_r", "mtp_angle_l",
+                    "arm_flex_r", "arm_add_r", "elbow_flex_r", "pro_sup_r", "arm_flex_l",
+                    "elbow_flex_l")
+
+
+@pytest.fixture(scope="module")
+def plain(trajectory):
+    """subject01's trajectory and inverse dynamics."""
+    return trajectory, inverse_dynamics(build(SUBJECT, exo=None, scene="none"), trajectory)
+
+
+def run_record(path: Path, built: HumanoidModel | None = None):
+    built = build(SUBJECT, exo=None, scene="none") if built is None else built
+    trajectory = trajectory_from_kinematics(read_kinematics(path), SUBJECT, built=built)
+    return trajectory, inverse_dynamics(built, trajectory)
+
+
+def moment_gap(trajectory, result, plain, where=None) -> dict[str, float]:
+    """Per sagittal joint, the largest |moment - plain's| (Nm/kg) over `where` (default all),
+    plain's moments taken at the same times."""
+    base, base_result = plain
+    where = np.ones(len(trajectory), bool) if where is None else where
+    return {joint: float(np.abs(
+        result.moment(joint)[where] - np.interp(trajectory.time_s[where], base.time_s,
+                                                base_result.moment(joint)))
+        .max() / result.mass_kg) for joint in SAGITTAL}
+
+
+def away_from_events(trajectory, base, margin_s: float) -> np.ndarray:
+    """(T,) samples of `trajectory` more than `margin_s` from a stance change in it or `base`."""
+    events = np.concatenate([x.time_s[1:][np.diff(x.stance, axis=0).any(1)]
+                             for x in (trajectory, base)])
+    return (np.abs(trajectory.time_s[:, None] - events) > margin_s).all(1)
+
+
+def test_full_body_record_imports_and_lists_what_it_ignores(tmp_path, plain):
+    columns = read_opensim_table(IK).columns
+    time = columns["time"]
+    zero = np.zeros_like(time)
+    unused = {"pelvis_list": zero, "pelvis_rotation": zero, "pelvis_tz": zero,
+              "lumbar_bending": zero, "lumbar_rotation": zero,
+              **{f"{joint}_{side}": zero for joint in ("hip_adduction", "hip_rotation",
+                                                       "subtalar_angle") for side in SIDES}}
+    extras = {name: 20 * np.sin(3 * time + k) for k, name in enumerate(FULL_BODY_EXTRAS)}
+    extras |= {f"knee_angle_{side}_beta": columns[f"knee_angle_{side}"] for side in SIDES}
+    trajectory, result = run_record(write_mot(tmp_path / "full.mot",
+                                              {**columns, **unused, **extras}))
+    assert trajectory.info["ignored"] == list(FULL_BODY_EXTRAS)
+    assert trajectory.info["missing"] == []
+    np.testing.assert_array_equal(trajectory.stance, plain[0].stance)
+    assert max(moment_gap(trajectory, result, plain).values()) < 1e-9
+    cli = run_id("--kinematics", str(tmp_path / "full.mot"))
+    assert cli.returncode == 0, cli.stderr
+    assert f"ignored columns (no coordinate of exosim's model): " \
+           f"{', '.join(FULL_BODY_EXTRAS)}" in cli.stdout
+
+
+def test_turned_and_overground_records_give_the_same_moments(tmp_path, plain):
+    """The walk turned by 180 deg about the vertical (pelvis_rotation, pelvis_tx negated), and
+    carried forward at the belt's speed (overground: pelvis_tx advancing, feet still in stance):
+    neither changes the physics, so stance and moments are the plain record's."""
+    columns = read_opensim_table(IK).columns
+    time = columns["time"]
+    belt = plain[0].info["belt_speed_m_s"]
+    turned = {**columns, "pelvis_tx": -columns["pelvis_tx"],
+              "pelvis_rotation": np.full_like(time, 180.0)}
+    overground = {**columns, "pelvis_tx": columns["pelvis_tx"] + belt * (time - time[0])}
+    for name, record, expected_belt in (("turned", turned, -belt), ("overground", overground, 0)):
+        trajectory, result = run_record(write_mot(tmp_path / f"{name}.mot", record))
+        assert trajectory.info["belt_speed_m_s"] == pytest.approx(expected_belt, abs=0.01)
+        np.testing.assert_array_equal(trajectory.stance, plain[0].stance)
+        # .mot values carry 8 decimals: 1e-8 m of pelvis_tx is ~1e-4 m/s^2 at 100 Hz.
+        assert max(moment_gap(trajectory, result, plain).values()) < 1e-3, name
+
+
+@pytest.mark.parametrize(("start_s", "stop_s"), [(0.16, 0.79), (0.79, 1.41)])
+def test_single_step_imports_with_the_moments_of_the_whole_record(tmp_path, plain, start_s,
+                                                                  stop_s):
+    """One step, one foot-off to the other's (force plates: right off 0.165 s, left off 0.788 s,
+    right off 1.41 s), as overground labs record it: the stance and, in single support away
+    from the filter's edges, the moments of the whole record."""
+    columns = read_opensim_table(IK).columns
+    window = (columns["time"] >= start_s) & (columns["time"] <= stop_s)
+    path = write_mot(tmp_path / "step.mot", {k: v[window] for k, v in columns.items()})
+    trajectory, result = run_record(path)
+    assert trajectory.info["strides"] == {"l": 0, "r": 0}
+    assert np.isnan(trajectory.phase).all()
+    assert trajectory.stance.any(0).all()  # both feet down in a step
+    base = plain[0]
+    base_stance = base.stance[np.searchsorted(base.time_s, trajectory.time_s - 1e-9)]
+    assert (trajectory.stance != base_stance).sum(0).max() <= 2
+    edge = 1 / DEFAULT_CUTOFF_HZ  # s: the filter's start-up differs from the whole record's
+    single = ((trajectory.stance.sum(1) == 1) & away_from_events(trajectory, base, 0.03)
+              & (trajectory.time_s > start_s + edge) & (trajectory.time_s < stop_s - edge))
+    assert single.sum() >= 20
+    assert max(moment_gap(trajectory, result, plain, single).values()) < 0.04
+    cli = run_id("--kinematics", str(path))
+    assert cli.returncode == 0, cli.stderr
+    assert "0 (peaks over the whole record)" in cli.stdout
+
+
+def test_a_foot_that_another_geometry_puts_higher_still_finds_its_stance(plain):
+    """The right shank 45 mm shorter, as another model's kinematics may place a foot: a single
+    floor level for both feet would see the right foot never within 40 mm of it."""
+    built = build(SUBJECT, exo=None, scene="none")
+    spec = built.spec.copy()
+    spec.body("foot_r").pos = [0.0, 0.0, -built.dims.shank_m + 0.045]
+    higher = HumanoidModel(spec.compile(), spec, built.subject, None, built.dims, built.scene)
+    trajectory, result = run_record(IK, higher)
+    floor = trajectory.info["floor_m"]
+    assert floor["r"] - floor["l"] == pytest.approx(0.045 + plain[0].info["floor_m"]["r"]
+                                                    - plain[0].info["floor_m"]["l"], abs=0.005)
+    assert (trajectory.stance != plain[0].stance).sum(0).max() <= 4  # 1 sample per event
+    away = away_from_events(trajectory, plain[0], 0.03)
+    gap = moment_gap(trajectory, result, plain, away)
+    assert max(gap[f"hip_flexion_{side}"] for side in SIDES) < 0.1
