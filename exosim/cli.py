@@ -58,6 +58,7 @@ from exosim.runs.sweep import (
 )
 from exosim.sim import CONDITIONS, SimConfig, simulate
 from exosim.sim.config import ASSIST_ON
+from exosim.sim.faults import FAULT_KINDS, Fault
 from exosim.subject import DEFAULT_SUBJECT, SEXES, Subject
 
 _SIM = SimConfig()
@@ -397,7 +398,8 @@ def cmd_simulate(args: argparse.Namespace) -> None:
                        seconds=args.seconds, condition=args.condition, controller=controller,
                        controller_params=_simulate_params(args, controller),
                        adaptation=args.adaptation,
-                       settle_s=args.settle, seed=args.seed)
+                       settle_s=args.settle, seed=args.seed,
+                       faults=tuple(Fault.parse(text) for text in args.fault))
     result = simulate(config, progress=True)
     summary = result.summary()
     write_json_atomic(args.out, summary)
@@ -414,6 +416,8 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     print(f"Subject {config.subject.label}, {label}, {args.protocol} at {args.speed:g} m/s: "
           f"{result.status}{' (' + result.error + ')' if result.error else ''}")
     print(tabulate(rows, headers=("result", "value"), tablefmt="github"))
+    if summary["faults"]:
+        print(tabulate(summary["faults"], headers="keys", tablefmt="github", missingval="n/a"))
     written = f"{args.out}" + (f" and {args.csv}" if args.csv else "")
     print(f"{summary['simulated_s']:.1f} s simulated in {result.wall_s:.1f} s wall "
           f"(after the reference gait); wrote {written}")
@@ -661,6 +665,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"initial seconds left out of the metrics (default {_SIM.settle_s:g})")
     sim.add_argument("--out", type=Path, required=True, help="write the JSON results here")
     sim.add_argument("--csv", type=Path, help="write the time series here")
+    sim.add_argument("--fault", action="append", default=[],
+                     metavar="KIND[:START:DURATION[:VALUE]]",
+                     help=f"inject a fault (repeatable; {', '.join(FAULT_KINDS)}; start and "
+                          "duration in s, value per kind: exosim.sim.faults)")
     sim.set_defaults(func=cmd_simulate)
 
     sweep = commands.add_parser(

@@ -6,12 +6,14 @@
 - `exosim.sim.simulation`: the loop (`Simulation`, one control tick at a time; `simulate`, a whole
   run) and `build_controller`.
 - `exosim.sim.result`: `Tick` and `SimResult`; `exosim.sim.metrics`: `METRIC_KEYS` of a run.
+- `exosim.sim.faults`: `Fault`, encoder and motor faults injected into the loop, and their metrics.
 """
 
 from exosim.sim.config import CONDITIONS, SimConfig
+from exosim.sim.faults import Fault
 from exosim.sim.metrics import METRIC_KEYS
 from exosim.sim.result import SimResult, Tick
 from exosim.sim.simulation import MomentEstimator, Simulation, build_controller, simulate
 
-__all__ = ["CONDITIONS", "METRIC_KEYS", "MomentEstimator", "SimConfig", "SimResult", "Simulation",
-           "Tick", "build_controller", "simulate"]
+__all__ = ["CONDITIONS", "METRIC_KEYS", "Fault", "MomentEstimator", "SimConfig", "SimResult",
+           "Simulation", "Tick", "build_controller", "simulate"]

@@ -14,6 +14,7 @@ from typing import Any
 from exosim.control import available_controllers
 from exosim.exo import ExoSpec
 from exosim.protocols import SPEED_RANGE_M_S
+from exosim.sim.faults import Fault
 from exosim.subject import DEFAULT_SUBJECT, Subject
 
 CONDITIONS = ("no-exo", "assist-off", "assist-on")
@@ -49,6 +50,7 @@ class SimConfig:
         settle_s: initial time left out of the metrics, s.
         seed: seeds encoder noise and every other random choice of the run.
         stiffness_scale: multiplies the person's PD gains (1: the model's), > 0.
+        faults: faults injected into the loop (`exosim.sim.faults`), each over its own span.
     """
 
     subject: Subject = DEFAULT_SUBJECT
@@ -65,6 +67,7 @@ class SimConfig:
     settle_s: float = 2.0
     seed: int = 0
     stiffness_scale: float = 1.0
+    faults: tuple[Fault, ...] = ()
 
     def __post_init__(self) -> None:
         if self.condition not in CONDITIONS:
@@ -95,6 +98,9 @@ class SimConfig:
             raise ValueError("SimConfig.stiffness_scale = 0 must be > 0")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"SimConfig.seed = {self.seed!r} must be an integer")
+        if not isinstance(self.faults, tuple) or not all(isinstance(f, Fault) for f in self.faults):
+            raise ValueError(f"SimConfig.faults = {self.faults!r} must be a tuple of "
+                             "exosim.sim.faults.Fault")
 
     @property
     def params(self) -> dict[str, Any]:

@@ -14,6 +14,11 @@ from exosim.model import SIDES
 from exosim.sim.config import SimConfig
 
 
+def _finite(metrics: dict[str, float]) -> dict[str, float | None]:
+    """`metrics` with NaN (and infinities) as None."""
+    return {k: (v if math.isfinite(v) else None) for k, v in metrics.items()}
+
+
 @dataclass(frozen=True)
 class Tick:
     """What one control tick produced (the envs' per-step info).
@@ -64,6 +69,8 @@ class SimResult:
         phase: (N, 2) reference gait phase, cycles; stance: (N, 2) reference stance.
         belt_speed_m_s: (N,) m/s.
         metrics: the per-run results, `exosim.sim.metrics.METRIC_KEYS` (NaN where undefined).
+        fault_metrics: per fault of `config.faults`, its span's metrics
+            (`exosim.sim.faults.FAULT_METRIC_KEYS`).
         wall_s: wall-clock time of the run, s (not part of the results' equality).
     """
 
@@ -89,12 +96,16 @@ class SimResult:
     stance: np.ndarray
     belt_speed_m_s: np.ndarray
     metrics: dict[str, float]
+    fault_metrics: tuple[dict[str, float], ...] = ()
     wall_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready: config, status, error, metrics (NaN as None) and wall time."""
+        """JSON-ready: config, status, error, metrics and fault metrics (NaN as None) and wall
+        time."""
         return {"config": self.config.to_dict(), "status": self.status, "error": self.error,
-                "metrics": {k: (v if math.isfinite(v) else None) for k, v in self.metrics.items()},
+                "metrics": _finite(self.metrics),
+                "faults": [{"kind": fault.kind, **_finite(metrics)} for fault, metrics
+                           in zip(self.config.faults, self.fault_metrics, strict=True)],
                 "simulated_s": float(len(self.time_s) / self.config.control_rate_hz),
                 "wall_s": self.wall_s}
 

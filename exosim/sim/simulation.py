@@ -40,6 +40,9 @@ cost on top of the physics is measured by `bench/closed_loop.py` (assist-off aga
 floats, the true hip moment handed to the controller as a read-only row rather than a copy, and no
 `Tick` built unless asked for (`Simulation.step`; `simulate` runs on `advance`).
 
+Faults (`SimConfig.faults`, `exosim.sim.faults`): encoder faults wrap the sample handed to the
+controller and saturation the motor's torque, each bound at set-up only for runs that have them.
+
 Failure: NaN, MuJoCo warnings (`data.warning`), a pelvis more than `_FALL_M` from its
 reference or a person held up by the support (a fall: `_HELD_UP_BW`) stop the run; the result has
 status "failed" and the reason, and its metrics (`exosim.sim.metrics`) are all NaN.
@@ -64,6 +67,7 @@ from exosim.model import HINGE_JOINTS, HIP_COLUMNS, G, build
 from exosim.protocols import FIXED_PROTOCOLS, SpeedProfile, make_protocol
 from exosim.sensors import Encoder
 from exosim.sim.config import ASSIST_OFF, SimConfig
+from exosim.sim.faults import ENCODER_FAULTS, MotorFaults, SampleFaults, fault_metrics
 from exosim.sim.metrics import METRIC_KEYS, run_metrics
 from exosim.sim.plant import build_plant
 from exosim.sim.result import SimResult, Tick
@@ -136,6 +140,10 @@ class Simulation:
         if family is not None and tuple(family.speeds_m_s) != family_speeds(protocol):
             raise ValueError(f"family has cycles at {tuple(family.speeds_m_s)} m/s; the protocol "
                              f"needs {family_speeds(protocol)} m/s")
+        for fault in config.faults:
+            if fault.start_s >= protocol.duration_s:
+                raise ValueError(f"the {fault.kind} fault starts at {fault.start_s:g} s, after "
+                                 f"the protocol's end ({protocol.duration_s:g} s)")
         self.trajectory = reference_gait(config.subject, protocol, rate_hz=config.control_rate_hz,
                                          family=family)
         exo = config.exo if config.wears_exo else None
@@ -151,6 +159,10 @@ class Simulation:
         self._wears_exo = config.wears_exo
         self._encoder = None
         self._prepare_targets()
+        self._motor_faults = MotorFaults(config.faults, config.control_rate_hz,
+                                         config.exo.peak_torque_nm)
+        saturates = any(fault.kind == "saturation" for fault in config.faults)
+        self._motor = self._saturated_motor_torque if saturates else self._motor_torque
         self._bind_views()
 
     # --- set-up -------------------------------------------------------------------------------
@@ -231,7 +243,12 @@ class Simulation:
         self._held_up = [0.0] * max(1, round(_HELD_UP_S * self.config.control_rate_hz))
         self._held_up_sum = 0.0
         self._start_wall = time.perf_counter()
-        self._sample = self._read_encoder(0)
+        config = self.config
+        self._read = (SampleFaults(config.faults, config.control_rate_hz, config.seed,
+                                   self._read_encoder)
+                      if any(fault.kind in ENCODER_FAULTS for fault in config.faults)
+                      else self._read_encoder)  # a run without faults reads the encoder itself
+        self._sample = self._read(0)
         return self._sample
 
     def _read_encoder(self, i: int) -> EncoderSample:
@@ -277,7 +294,7 @@ class Simulation:
         i, previous, target = self._tick, self._applied, self._target
         target[:] = self._targets[i + 1]
         if self._wears_exo:
-            applied = self._motor_torque(pair)
+            applied = self._motor(pair)
             target[self._exo_act] = applied
             for act, per_kp, torque in zip(self._hip_act_pair, self._adaptation_per_kp, applied,
                                            strict=True):
@@ -302,7 +319,7 @@ class Simulation:
         self._tick = i + 1
         self._failure = self._check(i + 1)
         if not self._failure:
-            self._sample = self._read_encoder(i + 1)
+            self._sample = self._read(i + 1)
         return self._sample
 
     def _motor_torque(self, command_nm: list[float]) -> tuple[float, float]:
@@ -312,6 +329,13 @@ class Simulation:
         left, right = (now + min(max(min(max(command, -peak), peak) - now, -step), step)
                        for command, now in zip(command_nm, self._applied, strict=True))
         return left, right
+
+    def _saturated_motor_torque(self, command_nm: list[float]) -> tuple[float, float]:
+        """`_motor_torque` clipped at once to the peak of this tick's saturation faults (runs
+        with them only): a current limit, not a ramp."""
+        limit = self._motor_faults.peak_nm(self._tick)
+        left, right = self._motor_torque(command_nm)
+        return min(max(left, -limit), limit), min(max(right, -limit), limit)
 
     def _check(self, i: int) -> str:
         """Why the state at the start of tick i is bad, or "". MuJoCo itself checks every
@@ -359,6 +383,13 @@ class Simulation:
         metrics = dict.fromkeys(METRIC_KEYS, math.nan) if self._failure \
             else run_metrics(result, traj)
         object.__setattr__(result, "metrics", metrics)
+        if config.faults:
+            drift_m = np.abs(plant.pelvis_position(qpos)
+                             - np.array(self._pelvis_ref_rows[:n])).max(axis=1)
+            object.__setattr__(result, "fault_metrics", tuple(
+                fault_metrics(fault, config.control_rate_hz, result.exo_command_nm,
+                              result.exo_torque_nm, drift_m, bool(self._failure))
+                for fault in config.faults))
         return result
 
 
