@@ -1,6 +1,9 @@
 """Closed-loop physics against independent expectations: the true hip moment against the inverse
 dynamics, and the shipped GMF controller's estimate and assistance in the loop."""
 
+import itertools
+
+import mujoco
 import numpy as np
 import pytest
 
@@ -8,10 +11,12 @@ from controllers.gmf import DEFAULT_WEIGHTS
 from exosim.dynamics import inverse_dynamics
 from exosim.exo import ExoSpec
 from exosim.gait import reference_gait
-from exosim.model import HINGE_JOINTS, HIP_COLUMNS, build
+from exosim.metabolics import PROXY_JOINTS, metabolic_proxies
+from exosim.model import HINGE_JOINTS, HIP_COLUMNS, G, build
 from exosim.protocols import make_protocol
-from exosim.sim import SimConfig, simulate
+from exosim.sim import SimConfig, Simulation, simulate
 from exosim.subject import DEFAULT_SUBJECT
+from exosim.trajectory import INDEX
 
 SECONDS = 6.0
 SETTLE_S = 1.0
@@ -125,3 +130,109 @@ def test_gmf_assistance_lowers_the_person_hip_positive_work(gmf_runs, assist_off
     exo_positive = on["exo_positive_work_j_per_stride"] / DEFAULT_SUBJECT.mass_kg
     assert 0.0 < saved <= exo_positive * 1.02  # 2 %: the motions differ by < 0.05°
     assert on["metabolic_proxy_w_per_kg"] < off["metabolic_proxy_w_per_kg"]
+
+
+# --- ground force, proxy, the exo's passive torque, the walking gate ---------------------------
+
+def _stride_profile(force_bw: np.ndarray, stance: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """Mean over the left leg's full strides after SETTLE_S of `force_bw` (T,), on 101 points."""
+    strikes = np.flatnonzero(stance & ~np.roll(stance, 1))
+    strikes = strikes[time_s[strikes] >= SETTLE_S]
+    grid = np.linspace(0.0, 1.0, 101)
+    return np.mean([np.interp(grid, np.linspace(0.0, 1.0, b - a), force_bw[a:b])
+                    for a, b in itertools.pairwise(strikes)], axis=0)
+
+
+@pytest.fixture(scope="module")
+def no_exo(family):
+    return simulate(_config("no-exo"), family=family)
+
+
+def test_contact_ground_force_has_the_shape_of_walking(no_exo, family):
+    """Vertical contact force of the left foot over a stride, BW, against the inverse dynamics'
+    on the same reference and Winter's adults at 1.25 m/s (peaks ~1.1, valley 0.7-0.8, stance
+    ~60 %). Mid-stance valley and push-off peak follow the ID; the loading peak is an impact:
+    the heel meets the belt about 8 % of the stride after the reference's heel strike and takes
+    the ID's gradual loading at once (docs/validation.md), so it is bounded at 2 BW, not 1.4."""
+    weight = DEFAULT_SUBJECT.mass_kg * G
+    sim = _stride_profile(no_exo.grf_n[:, 0, 2] / weight, no_exo.stance[:, 0], no_exo.time_s)
+    trajectory = reference_gait(DEFAULT_SUBJECT, make_protocol("constant", speed_m_s=1.25,
+                                                               duration_s=SECONDS),
+                                rate_hz=100.0, family=family)
+    moments = inverse_dynamics(build(DEFAULT_SUBJECT, scene="none"), trajectory)
+    ident = _stride_profile(moments.grf_n[:, 0, 2] / weight, trajectory.stance[:, 0],
+                            trajectory.time_s)
+    loading, mid, push = slice(0, 20), slice(20, 40), slice(40, 60)  # % of the stride
+    assert 0.6 < sim[mid].min() < 0.9 and abs(sim[mid].min() - ident[mid].min()) < 0.15
+    assert 1.0 < sim[push].max() < 1.35 and abs(sim[push].max() - ident[push].max()) < 0.15
+    assert ident[loading].max() < sim[loading].max() < 2.0
+    assert ident.max() < 1.4  # the ID's own forces are walking's
+    stance_share = np.mean(sim > 0.02)
+    assert 0.5 <= stance_share <= np.mean(ident > 0.02) + 0.02
+
+
+def test_person_proxy_is_the_inverse_dynamics_joint_work(no_exo, family):
+    """The no-exo proxy (positive power of the sagittal hips, knees, ankles) is the ID's of the
+    same reference within 10 %: the tracking adds PD torques of a few hundredths of a Nm/kg, the
+    contact's impact (above) moves work between stance phases."""
+    sim = Simulation(_config("no-exo"), family)
+    keep = no_exo.time_s >= SETTLE_S
+    traj, n = sim.trajectory, len(no_exo.time_s)
+    columns = [HINGE_JOINTS.index(j) for j in PROXY_JOINTS]
+    strikes = traj.time_s[:n][keep][traj.heel_strikes()[:n][keep][:, 0]]
+    ident = metabolic_proxies(traj.time_s[:n][keep], sim.moments.moment_nm[:n][keep][:, columns],
+                              traj.qd[:n][keep][:, [INDEX[j] for j in PROXY_JOINTS]],
+                              DEFAULT_SUBJECT.mass_kg, strikes, PROXY_JOINTS)
+    ratio = no_exo.metrics["metabolic_proxy_w_per_kg"] / ident.metabolic_proxy_w_per_kg
+    assert 0.9 < ratio < 1.1
+
+
+def test_assist_off_overhead_is_the_exo_dissipation_and_mass(no_exo, assist_off):
+    """Assist-off costs more than no-exo by at most the power the exo's damping and friction
+    dissipate (b·v² + f·|v| on the logged hip velocities, from the ExoSpec) plus the share of
+    the person's work its mass adds (m_exo / m × the no-exo proxy), and by more than nothing."""
+    exo = ExoSpec()
+    keep = assist_off.time_s >= SETTLE_S
+    velocity = assist_off.joint_velocity_rad_s[keep][:, _HIPS]
+    dissipated = np.mean(np.sum(exo.damping_nm_s_per_rad * velocity**2
+                                + exo.friction_torque_nm * np.abs(velocity), axis=1))
+    proxy = no_exo.metrics["metabolic_proxy_w_per_kg"]
+    overhead = assist_off.metrics["metabolic_proxy_w_per_kg"] - proxy
+    mass = DEFAULT_SUBJECT.mass_kg
+    assert 0.0 < overhead <= dissipated / mass + exo.total_mass_kg / mass * proxy
+
+
+def test_exo_passive_torque_is_the_exospec(family):
+    """Unpowered, the hip joints feel the ExoSpec's damping (−b·v), Coulomb friction (±f,
+    opposing the motion while it slides) and the rotor's reflected inertia."""
+    exo = ExoSpec()
+    simulation = Simulation(SimConfig(condition="assist-off", seconds=3.0, settle_s=SETTLE_S),
+                            family)
+    simulation.reset()
+    model, data = simulation.model, simulation.data
+    dofs = [model.joint(f"hip_flexion_{s}").dofadr[0] for s in "lr"]
+    np.testing.assert_allclose(model.dof_armature[dofs], exo.armature_kg_m2)
+    damping_error, friction = [], []
+    while not simulation.done:
+        simulation.advance(np.zeros(2))
+        velocity = data.qvel[dofs]
+        damping_error.append(data.qfrc_passive[dofs] + exo.damping_nm_s_per_rad * velocity)
+        for row in np.flatnonzero(data.efc_type == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF):
+            if data.efc_id[row] in dofs and abs(velocity[dofs.index(data.efc_id[row])]) > 0.05:
+                friction.append(data.efc_force[row]
+                                * np.sign(velocity[dofs.index(data.efc_id[row])]))
+    assert np.abs(damping_error).max() < 0.01  # Nm: the velocity moves within the step
+    assert np.abs(friction).max() <= exo.friction_torque_nm + 1e-9
+    assert np.median(friction) == pytest.approx(-exo.friction_torque_nm, abs=0.01)
+
+
+def test_walking_gate_keeps_assistance_off_while_standing():
+    """Start-stop: over the first 5 s stand the oracle commands nothing (the walking gate), and
+    it assists once the belt has brought the person to walking."""
+    result = simulate(SimConfig(condition="assist-on", controller="oracle",
+                                protocol="start-stop", seconds=4.0, settle_s=1.0))
+    standing = result.time_s < 5.0
+    assert np.all(np.abs(result.belt_speed_m_s[standing]) < 0.01)
+    assert not result.exo_command_nm[standing].any()
+    walking = (result.time_s > 7.0) & (result.time_s < 8.0)
+    assert np.abs(result.exo_command_nm[walking]).max() > 3.0
