@@ -358,10 +358,11 @@ def build(name: str, data: st.DataObject) -> Controller:
 
 
 @pytest.mark.parametrize("name", [*CONTROLLERS, "gmf"])
-@settings(max_examples=2500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_commands_are_finite_bounded_and_rate_limited(name: str, data: st.DataObject) -> None:
-    """5 controllers × 2500 streams = 12 500 cases."""
+    """5 controllers × the hypothesis profile's examples: 12 500 cases in a full run
+    (tests/conftest.py), 500 in a plain `pytest`."""
     controller = build(name, data)
     samples = data.draw(encoder_streams(), label="stream")
     heaviest = 80.0 if name == "gmf" else 120.0  # GMF refuses bodies far outside its training
