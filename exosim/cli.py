@@ -13,17 +13,26 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
 from tabulate import tabulate
 
+import exosim.envs  # noqa: F401  first: picks MUJOCO_GL before mujoco is imported
 from controllers.gmf import DEFAULT_WEIGHTS
 from controllers.midlevel import AssistanceParams
+from exosim import validation, validation_report
 from exosim.dynamics import inverse_dynamics
 from exosim.envs.check import check
 from exosim.exo import ExoSpec
-from exosim.files import check_outputs, write_csv_atomic, write_json_atomic, write_text_atomic
+from exosim.files import (
+    check_outputs,
+    figure_format,
+    write_csv_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 from exosim.gait import reference_gait
 from exosim.gait_figure import gait_cycle_figure
 from exosim.gait_tables import gait_columns, gait_summary
@@ -121,11 +130,12 @@ def cmd_model(args: argparse.Namespace) -> None:
           f"{subject.sex}, BMI {subject.bmi:.1f} kg/m²")
     print(tabulate(rows, headers=("segment", "mass_kg", "length_m"), tablefmt="github"))
     totals = [
-        ("person mass (pelvis subtree), kg", f"{summary.person_mass_kg:.3f}"),
+        ("person mass, kg", f"{summary.person_mass_kg - summary.exo_mass_kg:.3f}"),
+        ("exo mass, kg", f"{summary.exo_mass_kg:.3f}"),
+        ("person + exo (pelvis subtree), kg", f"{summary.person_mass_kg:.3f}"),
         ("standing height, m", f"{summary.standing_height_m:.3f}"),
         ("CoM height, m", f"{summary.com_height_m:.3f} "
                           f"({summary.com_height_m / summary.standing_height_m:.3f} of height)"),
-        ("exo mass, kg", f"{summary.exo_mass_kg:.2f}"),
         ("exo peak torque, Nm", f"±{summary.exo_peak_torque_nm:.1f}"),
         ("bodies / dofs / actuators", f"{built.model.nbody} / {built.model.nv} / "
                                       f"{built.model.nu}"),
@@ -134,6 +144,23 @@ def cmd_model(args: argparse.Namespace) -> None:
     if args.out:
         write_text_atomic(args.out, built.to_xml())
         print(f"wrote {args.out}")
+
+
+_RESIDUAL_TARGETS = (("residual_force_rms_bw", "residual force RMS, BW", 0.05, ".2e"),
+                     ("residual_moment_rms_nm_per_kg", "residual moment RMS, Nm/kg", 0.05, ".4f"))
+"""The pelvis residuals of inverse dynamics: (`gait_summary` key, label, target, format); the
+targets are those of `tests/test_dynamics.py` (docs/validation.md)."""
+
+
+def _residual_rows(summary: dict[str, float]) -> tuple[list[tuple[str, str]], bool]:
+    """The summary's residual rows, each above its target flagged, and whether any was."""
+    rows, above = [], False
+    for key, label, target, form in _RESIDUAL_TARGETS:
+        flagged = summary[key] > target
+        above |= flagged
+        rows.append((label, f"{summary[key]:{form}}"
+                            + (f" (above the target {target:g})" if flagged else "")))
+    return rows, above
 
 
 _GAIT_RATE_RANGE_HZ = (100.0, 2000.0)
@@ -156,6 +183,8 @@ def _gait_protocol(args: argparse.Namespace) -> SpeedProfile:
         raise ValueError(f"--seconds {seconds:g} must be positive and give at least 2 samples "
                          f"at {args.rate:g} Hz")
     check_outputs(files={"--out": args.out, "--plot": args.plot})
+    if args.plot is not None:
+        figure_format(args.plot, "--plot")
     ignored = {"study": ("--speed", "--seconds"), "short": ("--speed", "--seconds"),
                "start-stop": ("--seconds",)}
     for option in ignored.get(args.protocol, ()):
@@ -201,8 +230,7 @@ def cmd_gait(args: argparse.Namespace) -> None:
         ("vertical GRF peak 1 / valley / peak 2, BW",
          f"{summary['grf_vertical_peak1_bw']:.3f} / {summary['grf_vertical_valley_bw']:.3f} / "
          f"{summary['grf_vertical_peak2_bw']:.3f}"),
-        ("residual force RMS, BW", f"{summary['residual_force_rms_bw']:.2e}"),
-        ("residual moment RMS, Nm/kg", f"{summary['residual_moment_rms_nm_per_kg']:.4f}"),
+        *_residual_rows(summary)[0],
         (f"metabolic proxy (positive work, {len(PROXY_JOINTS)} sagittal joints), W/kg",
          f"{summary['metabolic_proxy_w_per_kg']:.3f}"),
     ]
@@ -242,16 +270,41 @@ def cmd_id(args: argparse.Namespace) -> None:
         rows += [(f"{side}: hip moment peaks extension / flexion, Nm/kg",
                   f"{hip.min():+.3f} / {hip.max():+.3f}"),
                  (f"{side}: vertical GRF peak, BW", f"{grf.max():.3f}")]
-    rows += [("residual force RMS, BW", f"{summary['residual_force_rms_bw']:.2e}"),
-             ("residual moment RMS, Nm/kg", f"{summary['residual_moment_rms_nm_per_kg']:.4f}")]
+    residuals, above = _residual_rows(summary)
+    rows += residuals
     print(f"Recorded kinematics {args.kinematics} on subject {subject.label}")
     if info["ignored"]:
         print(f"ignored columns (no coordinate of exosim's model): {', '.join(info['ignored'])}")
     print(tabulate(rows, headers=("quantity (peaks over complete strides)", "value"),
                    tablefmt="github"))
+    if above:
+        print("note: residuals above their targets mean the recorded motion and the ground "
+              "forces do not balance on this model: a planar record (the coordinates set to 0 "
+              "above) or another model's segment masses leave moments no foot force can make, "
+              "and the joint moments carry part of them")
     if args.out:
         write_csv_atomic(args.out, columns, float_format="%.9g")
         print(f"wrote {args.out} ({len(trajectory)} rows, {len(columns)} columns)")
+
+
+def _validation_subjects(spec: str) -> tuple[Subject, ...]:
+    """`--subjects` of `exosim validate gait`: "extremes" (`validation.PEOPLE`) or what
+    `exosim sweep --subjects` takes."""
+    return tuple(validation.PEOPLE.values()) if spec == "extremes" else resolve_subjects(spec)
+
+
+def cmd_validate(args: argparse.Namespace) -> None:
+    """The reference gait's kinetics against every reference, per speed (exosim.validation)."""
+    speeds = parse_speeds(args.speeds)
+    subjects = _validation_subjects(args.subjects)
+    check_outputs(folders={"--out": args.out})
+    print(f"validating {len(subjects)} person(s) at {len(speeds)} speed(s) ...", file=sys.stderr,
+          flush=True)
+    checks = validation.check_speeds(subjects, speeds, seconds=args.seconds, rate_hz=args.rate,
+                                     progress=True)
+    print(validation_report.write_report(checks, speeds, args.out))
+    print(f"wrote {args.out}/summary.md, matches.csv, speeds.csv and gait_<speed>.png",
+          file=sys.stderr)
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
@@ -277,8 +330,11 @@ def cmd_bench(args: argparse.Namespace) -> None:
 def cmd_dataset(args: argparse.Namespace) -> None:
     """Generates (or reuses) the simulated GMF dataset and its t-SNE subject split."""
     from training.data import DatasetConfig, generate  # imports torch
-    from training.splits import embedding_figure, study_split
+    from training.splits import MIN_SUBJECTS, embedding_figure, study_split
 
+    if args.subjects < MIN_SUBJECTS:
+        raise ValueError(f"--subjects {args.subjects}: the t-SNE subject split needs at least "
+                         f"{MIN_SUBJECTS} people")
     check_outputs(folders={"--out": args.out})
     config = DatasetConfig(n_subjects=args.subjects, n_male=round(args.subjects * 0.6),
                            seed=args.seed, protocol=args.protocol)
@@ -433,6 +489,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
                          speeds_m_s=parse_speeds(args.speeds), conditions=conditions,
                          controller=args.controller,
                          seconds=args.seconds)
+    record = ((args.record == "all") if args.record in (None, "all")
+              else parse_speeds(args.record, "--record"))
     if args.address is not None and args.workers is not None:
         print("exosim sweep: warning: --workers is ignored with --address (the cluster's CPUs "
               "run the tasks)", file=sys.stderr)
@@ -441,7 +499,6 @@ def cmd_sweep(args: argparse.Namespace) -> None:
           f"{len(config.speeds_m_s)} speeds x {len(conditions)} conditions, "
           f"{config.seconds:g} s each) on {args.executor} into {args.out}", file=sys.stderr,
           flush=True)
-    record = (args.record == "all") if args.record in (None, "all") else parse_speeds(args.record)
     outcome = run_sweep(config, args.out, executor, record=record)
     sweep_report.write_report(outcome)
     rows = [(sweep_report.COMPARISON_NAMES[pair], f"{change:+.1f} %",
@@ -491,9 +548,9 @@ def cmd_search(args: argparse.Namespace) -> None:
             best, reference = outcome.best(controller, speed), outcome.reference(controller, speed)
             rows.append((controller, f"{speed:.2f}",
                          "–" if best is None else space.describe(best.gain, best.delay_s),
-                         "–" if best is None else f"{best.reduction_pct:+.1f} %",
-                         f"{reference.reduction_pct:+.1f} %"))
-    print(tabulate(rows, headers=("controller", "speed, m/s", "best", "reduction at best",
+                         "–" if best is None else f"{best.change_pct:+.1f} %",
+                         f"{reference.change_pct:+.1f} %"))
+    print(tabulate(rows, headers=("controller", "speed, m/s", "best", "proxy change at best",
                                   "at the reference point"), tablefmt="github"))
     print(f"{outcome.ran} run(s), {outcome.skipped} already done, in {outcome.wall_s:.1f} s; "
           f"wrote {args.out / search_report.TABLE_FILE}, {search_report.SUMMARY_FILE} and "
@@ -522,6 +579,7 @@ def cmd_env_check(args: argparse.Namespace) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="exosim", description="MuJoCo testbed for hip-exoskeleton control.")
+    parser.add_argument("--version", action="version", version=f"exosim {version('exosim')}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     model = commands.add_parser("model", help="build a subject's model, print its summary")
@@ -549,7 +607,8 @@ def build_parser() -> argparse.ArgumentParser:
     gait.add_argument("--rate", type=float, default=100.0,
                       help="sampling rate, Hz, in [100, 2000] (default 100)")
     gait.add_argument("--out", type=Path, required=True, help="write the CSV here")
-    gait.add_argument("--plot", type=Path, help="write the gait-cycle figure here (PNG)")
+    gait.add_argument("--plot", type=Path,
+                      help="write the gait-cycle figure here (.png, .pdf, .svg, ...)")
     gait.set_defaults(func=cmd_gait)
 
     recorded = commands.add_parser(
@@ -714,7 +773,9 @@ def build_parser() -> argparse.ArgumentParser:
         "search", help="assistance search: the (k, delta) or (kappa, delta_t) that saves most",
         description="Searches, per speed, a grid of (k, delta) for gmf and oracle or (kappa, "
                     "delta_t) for dof for the largest reduction of the person's metabolic proxy "
-                    "vs assist-off at the same speed (exosim.runs.search), resumably: "
+                    "vs assist-off at the same speed (exosim.runs.search), reported as the change "
+                    "(assisted - assist-off) / assist-off, negative for a saving, as in sweep; "
+                    "resumably: "
                     f"DIR/{search_report.TABLE_FILE} (every run), DIR/"
                     f"{search_report.SUMMARY_FILE} (the best point beside the study's "
                     f"{mid.describe(*mid.reference)}) and DIR/heatmap_<speed>.png. Grids are "
@@ -761,6 +822,29 @@ def build_parser() -> argparse.ArgumentParser:
     env_check.add_argument("--speed", type=float, default=1.25, help="belt speed, m/s")
     env_check.add_argument("--seconds", type=float, default=5.0, help="episode length, s")
     env_check.set_defaults(func=cmd_env_check)
+
+    validate = commands.add_parser(
+        "validate", help="compare the simulated person with the published references")
+    checks = validate.add_subparsers(dest="check", required=True)
+    gait_check = checks.add_parser(
+        "gait", help="kinetics per speed against Winter, Schwartz 2008 and OpenSim subject01",
+        description="Runs each person's reference gait and inverse dynamics at each speed and "
+                    "compares the left leg's mean moments, powers and ground forces with every "
+                    "reference (exosim.validation): prints the headline table, writes "
+                    "DIR/summary.md, matches.csv, speeds.csv and one figure per speed.")
+    default_speeds = ",".join(f"{v:g}" for v in validation.VALIDATION_SPEEDS_M_S)
+    gait_check.add_argument("--speeds", default=default_speeds,
+                            help=f"speeds, m/s, as for sweep (default {default_speeds})")
+    gait_check.add_argument("--subjects", default="default",
+                            help="default, study (the study's 20 people), extremes (1.50 m / "
+                                 "50 kg and 1.95 m / 95 kg) or a subjects CSV as for sweep")
+    gait_check.add_argument("--seconds", type=float, default=6.0,
+                            help="trial length per speed, s (default 6)")
+    gait_check.add_argument("--rate", type=float, default=200.0,
+                            help="sampling rate, Hz (default 200)")
+    gait_check.add_argument("--out", type=Path, default=Path("validation"),
+                            help="output folder (default validation)")
+    gait_check.set_defaults(func=cmd_validate)
 
     bench = commands.add_parser("bench", help="run the benchmarks, write bench.json")
     bench.add_argument("--quick", action="store_true", help="short runs (under a minute)")

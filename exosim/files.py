@@ -109,9 +109,24 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
     _write_atomic(path, lambda handle: handle.write(data), binary=True)
 
 
+def figure_format(path: str | os.PathLike[str], option: str = "figure") -> str:
+    """The matplotlib format of `path`'s suffix (e.g. "png", "pdf", "svg"); ValueError naming
+    `option` and the allowed suffixes for a missing or unknown one."""
+    from matplotlib.backend_bases import FigureCanvasBase  # matplotlib only when drawing
+
+    allowed = FigureCanvasBase.get_supported_filetypes()
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in allowed:
+        raise ValueError(f"{option} {path}: the suffix {Path(path).suffix or '(none)'!r} is not "
+                         f"a figure format; allowed: {', '.join('.' + s for s in allowed)}")
+    return suffix
+
+
 def write_figure_atomic(path: str | os.PathLike[str], figure: Any) -> None:
-    """Save a matplotlib `figure` as PNG to `path` atomically."""
-    _write_atomic(path, lambda handle: figure.savefig(handle, format="png"), binary=True)
+    """Save a matplotlib `figure` to `path` atomically, in the format of its suffix
+    (`figure_format`)."""
+    form = figure_format(path)
+    _write_atomic(path, lambda handle: figure.savefig(handle, format=form), binary=True)
 
 
 Paths = Mapping[str, str | os.PathLike[str] | None]

@@ -219,7 +219,16 @@ def build(subject: Subject, exo: ExoSpec | None = None, scene: str = "treadmill"
         exo: the exoskeleton worn, or None for the no-exo model.
         scene: "treadmill" (belt on a driven slide joint, lights) or "none" (the humanoid alone,
             e.g. for inverse dynamics).
+
+    Raises:
+        TypeError: `subject` is not a `Subject` or `exo` not an `ExoSpec` (or None).
+        ValueError: an unknown `scene`.
     """
+    if not isinstance(subject, Subject):
+        raise TypeError(f"build(subject={subject!r}): a Subject is needed, e.g. "
+                        f"exosim.subject.Subject(height_m=1.75, mass_kg=70.0)")
+    if exo is not None and not isinstance(exo, ExoSpec):
+        raise TypeError(f"build(exo={exo!r}): an exosim.exo.ExoSpec or None (no exo) is needed")
     if scene not in SCENES:
         raise ValueError(f"scene = {scene!r} is not one of {sorted(SCENES)}")
     spec = _load_spec(ASSETS_DIR / SCENES[scene])

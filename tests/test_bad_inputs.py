@@ -10,16 +10,31 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import shlex
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 
+import exosim.envs  # noqa: F401  registers the env ids
 from exosim.cli import main
+from exosim.dynamics import inverse_dynamics
+from exosim.envs.gl import choose_backend
+from exosim.envs.hip_exo import HipExoEnv
 from exosim.files import check_outputs
+from exosim.gait import reference_gait
+from exosim.gait_figure import gait_cycle_figure
+from exosim.model import build
+from exosim.protocols import make_protocol
+from exosim.sim import SimConfig
+from exosim.subject import Subject
 
 DATA = Path(__file__).parent / "data"
 PAGE = Path(__file__).parents[1] / "docs" / "errors.md"
@@ -28,8 +43,9 @@ IK_MOT = DATA / "subject01_walk_IK.mot"
 
 def _make_files(folder: Path) -> None:
     """The files the cases name: walk.mot (OpenSim subject01's kinematics), g.csv (exosim hip
-    columns), file.txt (a plain file)."""
+    columns), file.txt (a plain file), header.csv (a subjects file without people)."""
     shutil.copy(IK_MOT, folder / "walk.mot")
+    (folder / "header.csv").write_text("height_m,mass_kg\n")
     (folder / "g.csv").write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad\n"
                                   + "".join(f"{k / 100:g},0.1,-0.1\n" for k in range(300)))
     (folder / "file.txt").write_text("not a folder\n")
@@ -69,6 +85,26 @@ CASES = (
          "SimConfig.seconds = 1000000000.0 s is 1e+11 control ticks at 100 Hz"),
     Case("exosim simulate --seconds 100000 --out r.json",
          "a run keeps at most 360000 ticks (3600 s at this rate"),
+    # messages that name the right thing
+    Case("exosim sweep --subjects header.csv --out s",
+         "header.csv: the header ['height_m', 'mass_kg'] is complete but no person follows"),
+    Case("exosim sweep --record 9 --out s",
+         "--record item '9': 9 m/s is outside the allowed range"),
+    Case("exosim dataset --subjects 1 --out d",
+         "--subjects 1: the t-SNE subject split needs at least 2 people"),
+    Case("exosim gait --out g2.csv --plot g.txt",
+         "--plot g.txt: the suffix '.txt' is not a figure"),
+    Case('SimConfig(speed_m_s="1.25")',
+         "ValueError: SimConfig.speed_m_s = '1.25' must be a number (int or float), not str",
+         lambda: SimConfig(speed_m_s="1.25")),
+    Case("build(None)", "TypeError: build(subject=None): a Subject is needed",
+         lambda: build(None)),
+    Case('gym.make("exosim/HipExo-v0", speed=5)',
+         "ValueError: SimConfig.speed_m_s = 5 m/s must lie in [0.5, 1.85] m/s",
+         lambda: gym.make("exosim/HipExo-v0", speed=5)),
+    Case('HipExoEnv(render_mode="rgb_array") with MUJOCO_GL=disable',
+         "rendering is off in this process (MUJOCO_GL=disable); start it with MUJOCO_GL=egl",
+         lambda: HipExoEnv(render_mode="rgb_array")),
 )
 
 
@@ -107,13 +143,71 @@ def test_bad_input_is_refused_before_anything_is_written(case, tmp_path, monkeyp
     assert _snapshot(tmp_path) == before
 
 
-def test_missing_folders_above_an_output_are_created(tmp_path, monkeypatch):
+def test_id_creates_missing_folders_and_flags_large_residuals(tmp_path, monkeypatch, capsys):
+    """One rule for every command: missing folders above an output are created. OpenSim's
+    subject01 record is planar: its residual moment is above the target and says so."""
     monkeypatch.chdir(tmp_path)
     shutil.copy(IK_MOT, "walk.mot")
     check_outputs(files={"--out": "a/b/x.csv"}, folders={"--data": "c/d"})
     main(["id", "--kinematics", "walk.mot", "--mass", "72.6", "--height", "1.8",
           "--out", "nodir/sub/x.csv"])
     assert Path("nodir/sub/x.csv").read_text().startswith("time_s,")
+    printed = capsys.readouterr().out
+    moment = next(line for line in printed.splitlines() if "residual moment RMS" in line)
+    assert "(above the target 0.05)" in moment
+    assert float(moment.split("|")[2].split()[0]) > 0.05
+    assert "note: residuals above their targets" in printed and "planar record" in printed
+
+
+def test_version_is_the_package_metadata(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"exosim {version('exosim')}"
+
+
+def test_model_prints_the_person_and_the_exo_apart(capsys):
+    main(["model", "--height", "1.75", "--mass", "70"])
+    printed = capsys.readouterr().out
+    for label, value in (("person mass, kg", "70.000"), ("exo mass, kg", "3.200"),
+                         ("person + exo (pelvis subtree), kg", "73.200")):
+        assert re.search(rf"^{re.escape(label)} +{value}$", printed, re.MULTILINE), label
+
+
+def test_gait_figure_takes_its_format_from_the_suffix_and_tells_bands_apart(tmp_path):
+    subject = Subject(1.75, 70.0, "male")
+    trajectory = reference_gait(subject, make_protocol("constant", speed_m_s=1.25,
+                                                       duration_s=4.0), rate_hz=100.0)
+    result = inverse_dynamics(build(subject, exo=None, scene="none"), trajectory)
+    figure = gait_cycle_figure(trajectory, result, tmp_path / "g.pdf")
+    assert (tmp_path / "g.pdf").read_bytes()[:5] == b"%PDF-"
+    (legend,) = figure.legends
+    patches = {text.get_text(): tuple(handle.get_facecolor()[:3]) for text, handle
+               in zip(legend.get_texts(), legend.legend_handles, strict=True)
+               if text.get_text().endswith("mean ± SD")}
+    assert len(patches) == 3 and len(set(patches.values())) == 3  # Bovi, Winter, Schwartz
+    # The reference gait repeats its cycle: the legend does not promise a band it cannot show.
+    assert any("SD too small to show" in text.get_text() for text in legend.get_texts())
+
+
+@pytest.mark.parametrize(("environ", "libraries", "chosen"), [
+    ({"MUJOCO_GL": "osmesa"}, {"EGL"}, "osmesa"),  # the user's choice is kept
+    ({"DISPLAY": ":0"}, {"EGL"}, None),  # a display: GLFW
+    ({}, {"EGL", "OSMesa"}, "egl"),
+    ({}, {"OSMesa"}, "osmesa"),
+    ({}, set(), "disable"),
+])
+def test_gl_backend_is_chosen_as_dm_control_does(environ, libraries, chosen):
+    assert choose_backend(environ, lambda name: name if name in libraries else None) == chosen
+
+
+def test_importing_the_envs_sets_the_backend_before_mujoco():
+    environ = {k: v for k, v in os.environ.items()
+               if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    run = subprocess.run([sys.executable, "-c", "import os, exosim.envs, mujoco; "
+                          "print(os.environ['MUJOCO_GL'])"], capture_output=True, text=True,
+                         env=environ, check=True, timeout=120)
+    assert run.stdout.strip() == choose_backend(environ)
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write in any folder")

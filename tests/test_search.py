@@ -138,7 +138,7 @@ def test_search_runs_every_cell_once(searched):
         (0.0, 0.0), (0.0, 0.3), (10.0, 0.0), (10.0, 0.3), (10.0, 0.25)}
 
 
-def test_reduction_is_against_the_matching_assist_off_run(searched):
+def test_change_is_against_the_matching_assist_off_run(searched):
     folder, outcome, _ = searched
     rows = _rows(folder)
     assert tuple(rows[0]) == table_columns()
@@ -148,8 +148,8 @@ def test_reduction_is_against_the_matching_assist_off_run(searched):
     on = [r for r in rows if r["condition"] == "assist-on"]
     assert len(on) == 10
     for row in on:
-        expected = 100.0 * (1.0 - float(row[PROXY]) / off_proxy)
-        assert float(row["reduction_pct"]) == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        expected = 100.0 * (float(row[PROXY]) / off_proxy - 1.0)  # negative: a saving
+        assert float(row["change_pct"]) == pytest.approx(expected, rel=1e-6, abs=1e-9)
         assert float(row["assist_off_proxy_w_per_kg"]) == pytest.approx(off_proxy, rel=1e-8)
 
 
@@ -159,7 +159,7 @@ def test_zero_gain_is_assist_off(searched):
     zero = [p for p in outcome.points if p.gain == 0.0]
     assert len(zero) == 4
     for point in zero:
-        assert abs(point.reduction_pct) < 1e-9
+        assert abs(point.change_pct) < 1e-9
 
 
 def test_in_phase_assistance_saves_hip_work(searched):
@@ -168,19 +168,19 @@ def test_in_phase_assistance_saves_hip_work(searched):
     (point,) = [p for p in outcome.at("oracle", 1.25) if (p.gain, p.delay_s) == (0.2, 0.0)]
     off = outcome.off[1.25].metrics["hip_positive_power_w_per_kg"]
     assert point.result.metrics["hip_positive_power_w_per_kg"] < 0.95 * off
-    assert point.reduction_pct > 1.0
+    assert point.change_pct < -1.0
 
 
-def test_best_is_the_argmax_and_reported(searched):
+def test_best_is_the_lowest_change_and_reported(searched):
     folder, outcome, _ = searched
     points = outcome.at("oracle", 1.25)
     best = outcome.best("oracle", 1.25)
-    assert best.reduction_pct == max(p.reduction_pct for p in points)
+    assert best.change_pct == min(p.change_pct for p in points)
     reference = outcome.reference("oracle", 1.25)
     assert (reference.gain, reference.delay_s) == (0.15, 0.3)
     summary = (folder / SUMMARY_FILE).read_text()
     assert (f"| 1.25 | {outcome.off[1.25].metrics[PROXY]:.3f} | {best.gain:g} | "
-            f"{best.delay_s:g} | {best.reduction_pct:+.1f} | {reference.reduction_pct:+.1f} |"
+            f"{best.delay_s:g} | {best.change_pct:+.1f} | {reference.change_pct:+.1f} |"
             in summary)
     assert (folder / heatmap_file(1.25)).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -203,7 +203,7 @@ def test_resume_skips_finished_cells(searched):
     assert [item for item in executor.calls if isinstance(item[0], Subject)] == [
         (_config().subject, 1.25)]  # the family of their speed
     for before, after in zip(first.points, resumed.points, strict=True):
-        assert after.reduction_pct == pytest.approx(before.reduction_pct, rel=1e-9, abs=1e-12)
+        assert after.change_pct == pytest.approx(before.change_pct, rel=1e-9, abs=1e-12)
 
 
 def test_cli_tune_resumes_the_search(searched, capsys):
@@ -214,7 +214,7 @@ def test_cli_tune_resumes_the_search(searched, capsys):
     out = capsys.readouterr().out
     best = outcome.best("oracle", 1.25)
     assert f"k = {best.gain:g}, delta = {best.delay_s:g} s" in out
-    assert f"{best.reduction_pct:+.1f} %" in out and "0 run(s), 11 already done" in out
+    assert f"{best.change_pct:+.1f} %" in out and "0 run(s), 11 already done" in out
     dof = outcome.best("dof", 1.25)
     assert f"kappa = {dof.gain:g} Nm, delta_t = {dof.delay_s:g} s" in out
 

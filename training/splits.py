@@ -38,6 +38,8 @@ __all__ = ["DEFAULT_PERPLEXITY", "N_PHASE_POINTS", "SubjectSplit", "embedding_fi
 
 N_PHASE_POINTS = 51
 """Points per mean stride cycle, 0-100 % in 2 % steps."""
+MIN_SUBJECTS = 2
+"""Fewest people `tsne_split` divides (one per group)."""
 DEFAULT_PERPLEXITY = 5.0
 """t-SNE perplexity for a 20-subject cohort; capped at (n - 1) / 3 for smaller ones."""
 _MAX_BALANCE_ITERATIONS = 100
@@ -114,9 +116,10 @@ def tsne_split(features: np.ndarray, subject_ids: tuple[str, ...] | list[str], s
     """Split subjects by t-SNE of their `features` (n, d) and a balanced 2-means (module doc)."""
     ids = tuple(subject_ids)
     features = np.asarray(features, dtype=float)
-    if len(ids) < 2 or features.shape[0] != len(ids) or len(set(ids)) != len(ids):
-        raise ValueError(f"need (n, d) features for n >= 2 distinct subjects; got features "
-                         f"{features.shape} for {len(ids)} ids ({len(set(ids))} distinct)")
+    if len(ids) < MIN_SUBJECTS or features.shape[0] != len(ids) or len(set(ids)) != len(ids):
+        raise ValueError(f"need (n, d) features for n >= {MIN_SUBJECTS} distinct subjects; got "
+                         f"features {features.shape} for {len(ids)} ids ({len(set(ids))} "
+                         f"distinct)")
     tsne = TSNE(n_components=2, perplexity=min(perplexity, (len(ids) - 1) / 3), init="pca",
                 method="exact", random_state=seed)
     embedding = tsne.fit_transform(features)  # (n, 2)

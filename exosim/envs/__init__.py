@@ -8,9 +8,14 @@
 - `exosim.envs.dm_control_env.load()`: the same task as a dm_control `Environment` (dm_env).
 - `exosim.envs.policy.run_controller`: any registered `Controller` run as the policy.
 - `exosim.envs.check.check`: all of the above checked on one config (`exosim env-check`).
+- `exosim.envs.gl`: the OpenGL back-end, chosen on `import exosim.envs` when `MUJOCO_GL` is unset.
 """
 
 import gymnasium
+
+from exosim.envs.gl import set_backend
+
+set_backend()  # before the env modules import mujoco
 
 gymnasium.register(id="exosim/HipExo-v0", entry_point="exosim.envs.hip_exo:HipExoEnv")
 gymnasium.register(id="exosim/HipExoRandom-v0", entry_point="exosim.envs.hip_exo:HipExoEnv",

@@ -17,16 +17,13 @@ live state, while `physics.step` advances the simulation by one control tick (th
 one and re-binds the physics to its data (`_reload_from_data`, as dm_control's own
 `reload_from_xml_*` do).
 
-Importing this module sets `MUJOCO_GL=disable` unless MUJOCO_GL is already set: dm_control
-otherwise picks GLFW and warns on machines without a display.
+`MUJOCO_GL`, which dm_control reads on import, is chosen by `exosim.envs.gl` when unset (no GLFW
+and its warnings on machines without a display).
 """
 
 from __future__ import annotations
 
-import os
 from collections import OrderedDict
-
-os.environ.setdefault("MUJOCO_GL", "disable")
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco

@@ -8,7 +8,6 @@ standing again). The task itself (observation, reward, termination) is `exosim.e
 from __future__ import annotations
 
 import dataclasses
-import os
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -16,6 +15,7 @@ import mujoco
 import numpy as np
 
 from exosim.control import EncoderSample
+from exosim.envs.gl import rendering_advice
 from exosim.envs.task import ACTION_NAMES, HipExoTask, TaskConfig, episode_config, start_episode
 from exosim.envs.task import observation_names as task_observation_names
 from exosim.sim import SimConfig, Simulation
@@ -88,8 +88,8 @@ class HipExoEnv(gym.Env):
       override its fields.
     - `history_ticks` (10), `observe_body` (True), `torque_rate_weight_w_per_kg` (w, 0.1),
       `randomize` (False), `speed_range_m_s`: see `exosim.envs.task.TaskConfig`.
-    - `render_mode`: None or "rgb_array" (MuJoCo offscreen rendering; needs `MUJOCO_GL=egl` or
-      `osmesa` set before mujoco is imported), `width`, `height` (pixels).
+    - `render_mode`: None or "rgb_array" (MuJoCo offscreen rendering through the back-end
+      `exosim.envs.gl` picks, or `MUJOCO_GL` as set), `width`, `height` (pixels).
 
     ## Seeding
     `reset(seed=...)` seeds the env's generator, from which the random variant draws each
@@ -202,7 +202,5 @@ def _check_offscreen_rendering() -> None:
     try:
         mujoco.Renderer(model, 8, 8).close()
     except Exception as error:  # the GL back-ends fail in many ways (AttributeError, OSError...)
-        raise RuntimeError(
-            f"render_mode='rgb_array' needs MuJoCo offscreen rendering, which failed with "
-            f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} ({type(error).__name__}: {error}); "
-            f"set MUJOCO_GL=egl (or osmesa) before mujoco is imported") from error
+        raise RuntimeError(f"render_mode='rgb_array' needs MuJoCo offscreen rendering: "
+                           f"{rendering_advice()} ({type(error).__name__}: {error})") from error

@@ -5,9 +5,11 @@ of tau = lowpass(k · M_hat(t − delta)) for `gmf` and `oracle`, (kappa, delta_
 feedback for `dof`. Every grid point is one closed-loop assist-on run (`exosim.sim.simulate`),
 compared with the assist-off run of the same person, speed, seed and duration:
 
-    reduction = 100 (1 − proxy_on / proxy_off) %   of `metabolic_proxy_w_per_kg`
+    change = 100 (proxy_on / proxy_off − 1) %   of `metabolic_proxy_w_per_kg`
 
-(positive: the assistance saves the person positive joint work). `refine` rounds add a 3 × 3
+(negative: the assistance saves the person positive joint work; the sign convention of every
+change exosim reports, `exosim sweep`'s too). The best point is the one of the lowest change.
+`refine` rounds add a 3 × 3
 grid of half the previous step around the best point so far (within the searched span, delays
 on whole control ticks). The reference point (the study's k = 0.15, delta = 0.3 s; dof's
 defaults) is always run too. The study found its delay by trial on people; this finds the best
@@ -272,7 +274,7 @@ def _run_on_family(item: tuple[SimConfig, GaitFamily]) -> CellResult:
 # --- results ----------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Point:
-    """One assist-on run of the search and its reduction vs assist-off.
+    """One assist-on run of the search and its change vs assist-off.
 
     Attributes:
         controller, speed_m_s (m/s), gain (k, or kappa in Nm), delay_s (s), stage (`STAGES`).
@@ -293,13 +295,14 @@ class Point:
         return self.result.metrics[PROXY] if self.result.status == "ok" else math.nan
 
     @property
-    def reduction_w_per_kg(self) -> float:
-        return self.off_proxy_w_per_kg - self.proxy_w_per_kg
+    def change_w_per_kg(self) -> float:
+        """Proxy on − off, W/kg (negative: a saving)."""
+        return self.proxy_w_per_kg - self.off_proxy_w_per_kg
 
     @property
-    def reduction_pct(self) -> float:
-        """100 (1 − on / off) %; NaN unless both runs are ok."""
-        return 100.0 * self.reduction_w_per_kg / self.off_proxy_w_per_kg
+    def change_pct(self) -> float:
+        """100 (on / off − 1) % (negative: a saving); NaN unless both runs are ok."""
+        return 100.0 * self.change_w_per_kg / self.off_proxy_w_per_kg
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,9 +330,9 @@ class SearchOutcome:
                 if p.controller == controller and p.speed_m_s == speed_m_s]
 
     def best(self, controller: str, speed_m_s: float) -> Point | None:
-        """The point with the largest reduction (None when no point is ok)."""
-        ok = [p for p in self.at(controller, speed_m_s) if math.isfinite(p.reduction_pct)]
-        return max(ok, key=lambda p: p.reduction_pct) if ok else None
+        """The point with the lowest change, the largest saving (None when no point is ok)."""
+        ok = [p for p in self.at(controller, speed_m_s) if math.isfinite(p.change_pct)]
+        return min(ok, key=lambda p: p.change_pct) if ok else None
 
     def reference(self, controller: str, speed_m_s: float) -> Point:
         """The reference point (`SearchSpace.reference`)."""

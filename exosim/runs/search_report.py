@@ -1,10 +1,10 @@
 """An assistance search's report: `search.csv`, `summary.md` and a heat map per speed.
 
 `search.csv` has one row per run (the assist-off runs, then every assist-on point with its
-reduction vs the assist-off run at its speed); `summary.md` per controller and speed the best
-point beside the reference point; `heatmap_<speed>.png` the reduction over the (gain, delay) grid,
-a panel per controller, with the best point (star), the reference point (circle) and refined
-points (dots, in the same colours).
+change vs the assist-off run at its speed, `Point.change_pct`: negative is a saving);
+`summary.md` per controller and speed the best point beside the reference point;
+`heatmap_<speed>.png` the change over the (gain, delay) grid, a panel per controller, with the
+best point (star), the reference point (circle) and refined points (dots, in the same colours).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ _SHOWN_METRICS = ("hip_positive_work_j_per_kg_per_stride", "hip_positive_power_w
 def table_columns() -> tuple[str, ...]:
     """The columns of `search.csv`, units in the names."""
     return ("controller", "condition", "speed_m_s", "gain_k", "kappa_nm", "delay_s", "stage",
-            PROXY, "assist_off_proxy_w_per_kg", "reduction_w_per_kg", "reduction_pct",
+            PROXY, "assist_off_proxy_w_per_kg", "change_w_per_kg", "change_pct",
             *_SHOWN_METRICS, "status", "error", "wall_s")
 
 
@@ -49,8 +49,8 @@ def _row(controller: str, condition: str, speed: float, result: CellResult,
     if point is not None:
         row[SPACES[controller].gain_param] = point.gain
         row |= {"delay_s": point.delay_s, "assist_off_proxy_w_per_kg": point.off_proxy_w_per_kg,
-                "reduction_w_per_kg": point.reduction_w_per_kg,
-                "reduction_pct": point.reduction_pct}
+                "change_w_per_kg": point.change_w_per_kg,
+                "change_pct": point.change_pct}
     return row
 
 
@@ -101,7 +101,7 @@ def summary_markdown(outcome: SearchOutcome) -> str:
             f"Grid: {space.gain_name} {gains[0]:g}–{gains[-1]:g} ({len(gains)} values), "
             f"{space.delay_name} {delays[0]:g}–{delays[-1]:g} s ({len(delays)} values).", "",
             f"| speed, m/s | assist-off, W/kg | best {space.gain_label} | best "
-            f"{space.delay_label} | reduction at best, % | at {space.reference_name} "
+            f"{space.delay_label} | change at best, % | at {space.reference_name} "
             f"({reference}), % | peak assist stance / swing at best, Nm |",
             "|---|---|---|---|---|---|---|"]
         for speed in config.speeds_m_s:
@@ -114,7 +114,7 @@ def summary_markdown(outcome: SearchOutcome) -> str:
             metrics = best.result.metrics
             lines.append(
                 f"| {speed:.2f} | {_fmt(off, 3, False)} | {best.gain:g} | {best.delay_s:g} | "
-                f"{_fmt(best.reduction_pct)} | {_fmt(ref.reduction_pct)} | "
+                f"{_fmt(best.change_pct)} | {_fmt(ref.change_pct)} | "
                 f"{_fmt(metrics['peak_assist_stance_nm'], 2, False)} / "
                 f"{_fmt(metrics['peak_assist_swing_nm'], 2, False)} |")
         lines.append("")
@@ -148,7 +148,7 @@ def _edges(values: tuple[float, ...]) -> np.ndarray:
 
 
 def write_heatmap(outcome: SearchOutcome, speed_m_s: float) -> Path:
-    """`heatmap_<speed>.png`: the reduction over (gain, delay) per controller, with the best
+    """`heatmap_<speed>.png`: the change over (gain, delay) per controller, with the best
     (star) and the reference (circle) points; refined points are dots in the same colours."""
     import matplotlib
 
@@ -157,9 +157,9 @@ def write_heatmap(outcome: SearchOutcome, speed_m_s: float) -> Path:
     from matplotlib.colors import Normalize
 
     config = outcome.config
-    reductions = [p.reduction_pct for c in config.controllers for p in outcome.at(c, speed_m_s)]
-    limit = max([abs(r) for r in reductions if math.isfinite(r)], default=1.0) or 1.0
-    norm = Normalize(-limit, limit)  # white at 0: blue saves, red costs the person
+    changes = [p.change_pct for c in config.controllers for p in outcome.at(c, speed_m_s)]
+    limit = max([abs(r) for r in changes if math.isfinite(r)], default=1.0) or 1.0
+    norm = Normalize(-limit, limit)  # white at 0: blue (negative) saves, red costs the person
     n = len(config.controllers)
     figure, axes = plt.subplots(1, n, figsize=(4.8 * n + 1.0, 4.6), layout="constrained",
                                 squeeze=False)
@@ -167,33 +167,33 @@ def write_heatmap(outcome: SearchOutcome, speed_m_s: float) -> Path:
         space = SPACES[controller]
         gains, delays = config.grid(controller)
         points = outcome.at(controller, speed_m_s)
-        on_grid = {(p.gain, p.delay_s): p.reduction_pct for p in points}
+        on_grid = {(p.gain, p.delay_s): p.change_pct for p in points}
         image = np.array([[on_grid.get((g, d), math.nan) for d in delays] for g in gains])
-        mesh = ax.pcolormesh(_edges(delays), _edges(gains), image, cmap="RdBu", norm=norm)
+        mesh = ax.pcolormesh(_edges(delays), _edges(gains), image, cmap="RdBu_r", norm=norm)
         for i, g in enumerate(gains):
             for j, d in enumerate(delays):
                 if math.isfinite(image[i, j]):
                     ax.text(d, g, f"{image[i, j]:.1f}", ha="center", va="center", fontsize=7)
-        extra = [p for p in points if p.stage != "grid" and math.isfinite(p.reduction_pct)]
+        extra = [p for p in points if p.stage != "grid" and math.isfinite(p.change_pct)]
         if extra:
             ax.scatter([p.delay_s for p in extra], [p.gain for p in extra],
-                       c=[p.reduction_pct for p in extra], cmap="RdBu", norm=norm, s=22,
+                       c=[p.change_pct for p in extra], cmap="RdBu_r", norm=norm, s=22,
                        edgecolors="0.3", linewidths=0.5, label="refined")
         reference = outcome.reference(controller, speed_m_s)
         ax.scatter([reference.delay_s], [reference.gain], s=130, facecolors="none",
                    edgecolors="k", linewidths=1.5,
-                   label=f"{space.reference_name} ({_fmt(reference.reduction_pct)} %)")
+                   label=f"{space.reference_name} ({_fmt(reference.change_pct)} %)")
         best = outcome.best(controller, speed_m_s)
         if best is not None:
             ax.scatter([best.delay_s], [best.gain], marker="*", s=200, c="gold",
                        edgecolors="k", linewidths=0.8,
-                       label=f"best ({_fmt(best.reduction_pct)} %)")
+                       label=f"best ({_fmt(best.change_pct)} %)")
         ax.set(xlabel=space.delay_label, ylabel=space.gain_label,
                title=f"{controller} at {speed_m_s:.2f} m/s")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=7,
                   frameon=False)
     figure.colorbar(mesh, ax=axes[0].tolist(),
-                    label="metabolic proxy reduction vs assist-off, %")
+                    label="metabolic proxy change vs assist-off, % (negative: saves)")
     path = outcome.folder / heatmap_file(speed_m_s)
     write_figure_atomic(path, figure)
     plt.close(figure)

@@ -76,10 +76,11 @@ sex (default male) and seed (gait style, default 0) optional."""
 
 
 # --- parsing the command's arguments ------------------------------------------------------------
-def parse_speeds(text: str) -> tuple[float, ...]:
+def parse_speeds(text: str, option: str = "--speeds") -> tuple[float, ...]:
     """Speeds, m/s, in the order given, from "start:stop:step" and/or comma-separated values
-    (`exosim.runs.grids.parse_values`), each in [0.5, 1.85]; ValueError naming the bad item."""
-    return parse_values(text, "--speeds", "m/s", SPEED_RANGE_M_S, example=DEFAULT_SPEEDS)
+    (`exosim.runs.grids.parse_values`), each in [0.5, 1.85]; ValueError naming `option` and the
+    bad item."""
+    return parse_values(text, option, "m/s", SPEED_RANGE_M_S, example=DEFAULT_SPEEDS)
 
 
 def read_subjects(path: str | Path) -> tuple[Subject, ...]:
@@ -90,16 +91,20 @@ def read_subjects(path: str | Path) -> tuple[Subject, ...]:
             people with one name.
     """
     with open(path, newline="", encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-        columns = [] if not rows else list(rows[0])
+        reader = csv.DictReader(handle)
+        rows = list(reader)
+        columns = list(reader.fieldnames or ())
     unknown = [c for c in columns if c not in SUBJECT_FILE_COLUMNS]
     if unknown:
         raise ValueError(f"{path}: unknown column(s) {unknown}; allowed: "
                          f"{', '.join(SUBJECT_FILE_COLUMNS)} (height_m and mass_kg required)")
     missing = [c for c in ("height_m", "mass_kg") if c not in columns]
-    if not rows or missing:
-        raise ValueError(f"{path}: needs a header with height_m and mass_kg and at least one "
-                         f"row (missing: {missing or 'rows'})")
+    if missing:
+        raise ValueError(f"{path}: the header {columns or '(none)'} needs height_m and mass_kg "
+                         f"(missing: {missing})")
+    if not rows:
+        raise ValueError(f"{path}: the header {columns} is complete but no person follows; give "
+                         f"at least one row, one per person")
     subjects = []
     for line, row in enumerate(rows, start=2):
         try:

@@ -118,9 +118,11 @@ class SimConfig:
         return self.condition != NO_EXO
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly copy (subject and exo as dicts, params as a dict)."""
+        """JSON-friendly copy (subject and exo as dicts, params as a dict, faults as a list of
+        dicts: equal to itself after a JSON round trip, as the cell store compares)."""
         out = asdict(self)
         out["controller_params"] = self.params
+        out["faults"] = list(out["faults"])
         return out
 
 
