@@ -11,7 +11,9 @@ that need them, so that every other command starts at once.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
@@ -37,7 +39,13 @@ from exosim.gait import reference_gait
 from exosim.gait_figure import gait_cycle_figure
 from exosim.gait_tables import gait_columns, gait_summary
 from exosim.io import read_kinematics
-from exosim.measured import trajectory_from_kinematics
+from exosim.measured import (
+    DEFAULT_GRF_MAP,
+    GRF_STANCE_N,
+    parse_grf_map,
+    read_ground_forces,
+    trajectory_from_kinematics,
+)
 from exosim.metabolics import PROXY_JOINTS
 from exosim.model import SIDES, build, standing_summary
 from exosim.protocols import (
@@ -243,12 +251,17 @@ def cmd_gait(args: argparse.Namespace) -> None:
 
 def cmd_id(args: argparse.Namespace) -> None:
     """Inverse dynamics of recorded kinematics: summary, optionally the gait columns as CSV."""
-    check_outputs(files={"--out": args.out}, inputs={"--kinematics": args.kinematics})
+    check_outputs(files={"--out": args.out}, inputs={"--kinematics": args.kinematics,
+                                                     "--grf": args.grf})
     subject = Subject(height_m=args.height, mass_kg=args.mass, sex=args.sex,
                       name=args.kinematics.stem)
+    if args.grf_map is not None and args.grf is None:
+        raise ValueError(f"--grf-map {args.grf_map} names the columns of a --grf file; give one")
+    grf_map = DEFAULT_GRF_MAP if args.grf_map is None else parse_grf_map(args.grf_map)
+    grf = None if args.grf is None else read_ground_forces(args.grf, grf_map)
     trajectory = trajectory_from_kinematics(read_kinematics(args.kinematics), subject,
-                                            rate_hz=args.rate, cutoff_hz=args.cutoff)
-    result = inverse_dynamics(build(subject, exo=None, scene="none"), trajectory)
+                                            rate_hz=args.rate, cutoff_hz=args.cutoff, grf=grf)
+    result = inverse_dynamics(build(subject, exo=None, scene="none"), trajectory, grf)
     columns = gait_columns(trajectory, result)
     summary = gait_summary(trajectory, result)
     info = trajectory.info
@@ -256,6 +269,10 @@ def cmd_id(args: argparse.Namespace) -> None:
                             f"({len(trajectory)} samples at {args.rate:g} Hz, "
                             f"low-pass {args.cutoff:g} Hz)"),
             ("belt speed (stance feet), m/s", f"{info['belt_speed_m_s']:.3f}"),
+            ("ground forces", "estimated from the kinematics" if grf is None else
+             f"measured ({args.grf}), stance > {GRF_STANCE_N:g} N; CoPs shifted "
+             f"{1000 * result.cop_shift_m[0]:+.0f} / {1000 * result.cop_shift_m[1]:+.0f} mm "
+             f"(x / y) onto the model"),
             ("coordinates not in the file (set to 0)", ", ".join(info["missing"]) or "none")]
     for k, side in enumerate(SIDES):
         strides = ~np.isnan(trajectory.phase[:, k])  # samples of complete strides
@@ -616,7 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Reads recorded joint angles (exosim.io.read_kinematics), resamples and "
                     "low-pass filters them, detects stance from the feet's motion and runs "
                     "kinematics-only inverse dynamics on the subject's model "
-                    "(exosim.measured, exosim.dynamics).")
+                    "(exosim.measured, exosim.dynamics); with --grf, the measured ground "
+                    "forces are applied at the feet and set the stance instead.")
     recorded.add_argument("--kinematics", type=Path, required=True,
                           help=".mot/.sto (OpenSim coordinates) or .csv (exosim columns)")
     recorded.add_argument("--mass", type=float, required=True, help="body mass, kg")
@@ -627,6 +645,18 @@ def build_parser() -> argparse.ArgumentParser:
     recorded.add_argument("--cutoff", type=float, default=6.0,
                           help="zero-lag Butterworth cut-off, Hz (default 6, as OpenSim "
                                "subject01's walk_Setup_ID.xml)")
+    recorded.add_argument("--grf", type=Path,
+                          help="measured ground forces, OpenSim external-loads .mot/.sto (per "
+                               "foot force v{x,y,z} N, point p{x,y,z} m, torque {x,y,z} Nm, "
+                               "OpenSim's ground frame): applied in place of the "
+                               "kinematics-only estimate, over the window they cover; stance "
+                               f"where a foot's vertical force exceeds {GRF_STANCE_N:g} N")
+    default_map = ",".join(f"{side}={prefix}" for side, prefix in DEFAULT_GRF_MAP.items())
+    recorded.add_argument("--grf-map",
+                          help="which column prefix is which foot: l=PREFIX,r=PREFIX, the "
+                               "prefix of the force and point columns (PREFIXvx, PREFIXpx); "
+                               "torque columns: the prefix with 'force' made 'torque' "
+                               f"(default {default_map}, OpenSim's)")
     recorded.add_argument("--out", type=Path, help="write the gait columns here (CSV)")
     recorded.set_defaults(func=cmd_id)
 
@@ -854,11 +884,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Python raises KeyboardInterrupt for SIGINT."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> None:
+    """Runs one command. Bad input exits with code 2 and one line; SIGINT and SIGTERM end any
+    command with one line and exit code 130 / 143 (128 + the signal), keeping every result
+    already written (sweeps, searches, datasets and training resume from them)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     command: Callable[[argparse.Namespace], None] = args.func
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         command(args)
     except (ValueError, OSError) as error:  # OSError: missing or unreadable files
         parser.exit(2, f"exosim {args.command}: error: {error}\n")
+    except KeyboardInterrupt as stop:
+        number = signal.SIGTERM if isinstance(stop, Terminated) else signal.SIGINT
+        parser.exit(128 + number, f"exosim {args.command}: stopped by {number.name}; results "
+                                  f"already written are kept (a restarted sweep, search, "
+                                  f"dataset or train resumes from them)\n")
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)

@@ -23,6 +23,10 @@ Method (kinematics-only inverse dynamics, as with motion capture without force p
    the support) is the pelvis residual.
 4. Joint moments are `mj_inverse`'s generalised forces minus the joint torques of the foot
    wrenches (J^T [M; F], with MuJoCo's motion of each degree of freedom, `cdof`).
+With measured ground forces (force plates, `inverse_dynamics(..., grf=...)`), each foot's
+measured force, centre of pressure and free torque replace steps 2-3, as in OpenSim's ID tool;
+the centres of pressure are registered to the model by one constant horizontal shift
+(`_measured_loads`), and what the forces leave unbalanced is the pelvis residual.
 MuJoCo's own soft-contact forces are not used: along a prescribed trajectory they depend on
 millimetres of penetration and would make the moments an artefact of contact parameters.
 Moments are internal (what the muscles produce on the distal segment), positive in the joint's
@@ -34,6 +38,7 @@ from __future__ import annotations
 import copy
 import weakref
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -42,6 +47,9 @@ from exosim.model import HINGE_JOINTS, LEG_JOINTS, SIDES, G, HumanoidModel
 from exosim.smooth import smoothstep
 from exosim.strides import true_runs
 from exosim.trajectory import PELVIS_ROTATION, Trajectory, consecutive, cross, pelvis_matrix
+
+if TYPE_CHECKING:
+    from exosim.measured import GroundForces
 
 COP_PRIOR_SD_M = 0.05  # spread allowed around the heel-to-toe CoP prior, m
 # Spread allowed for the free moment, Nm/kg: about what a lateral CoP shift gives against the
@@ -77,6 +85,8 @@ class IDResult:
         residual_moment_nm: (T, 3) external moment the feet could not supply, about the pelvis
             origin, world frame, Nm.
         mass_kg: body mass used for normalisation (the person and what they wear), kg.
+        cop_shift_m: (3,) with measured forces, the shift that registered their centres of
+            pressure to the model (`_measured_loads`), m; None for the kinematics-only estimate.
     """
 
     time_s: np.ndarray
@@ -89,6 +99,7 @@ class IDResult:
     residual_force_n: np.ndarray
     residual_moment_nm: np.ndarray
     mass_kg: float
+    cop_shift_m: np.ndarray | None = None
 
     @property
     def moment_nm_per_kg(self) -> np.ndarray:
@@ -490,8 +501,90 @@ def stance_progress(stance: np.ndarray, typical: int = 0) -> np.ndarray:
     return progress
 
 
-def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
-    """Joint moments, ground reaction forces and pelvis residuals along `trajectory`."""
+@dataclass(frozen=True, eq=False)
+class _FootLoads:
+    """The ground's wrench on each foot (T samples, left / right), world frame.
+
+    Attributes:
+        force: (T, 2, 3) N.
+        cop: (T, 2, 3) point of application, m.
+        torque: (T, 2, 3) torque about that point (the free moment), Nm.
+        loaded: (T, 2) whether the foot carries load (its CoP is reported).
+        cop_shift: (3,) measured forces' registration (`_measured_loads`), m; None if estimated.
+    """
+
+    force: np.ndarray
+    cop: np.ndarray
+    torque: np.ndarray
+    loaded: np.ndarray
+    cop_shift: np.ndarray | None = None
+
+
+def _estimated_loads(built: HumanoidModel, trajectory: Trajectory, found: _InversePass,
+                     force: np.ndarray, moment: np.ndarray) -> _FootLoads:
+    """Steps 2-3 of the module docstring: the feet's share of the total external `force` (T, 3)
+    and `moment` (T, 3, about the origin), from the kinematics alone."""
+    model, com = built.model, found.com
+    ends = found.site_pos[:, [[model.site(f"sole_{e}_{s}").id for s in SIDES]
+                              for e in ("heel", "toe")]]  # (T, heel / toe, side, 3)
+    sole = _Soles.along_belt(ends[:, 0], ends[:, 1])
+    progress = stance_progress(trajectory.stance, round(TYPICAL_STANCE_S * trajectory.rate_hz))
+    along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
+    prior = sole.point(along * sole.length, np.zeros_like(along))  # (T, 2, 3), on the belt
+    shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
+    free_sd = FREE_MOMENT_SD_NM_PER_KG * built.person_mass_kg()
+    lower, upper = sole.bounds(built.dims.foot_width_m / 2)
+    # Over double support the share itself may move where that balances the horizontal moments
+    # better than the feet's centres of pressure alone can.
+    both = np.flatnonzero((shares > 0).all(1))
+    shares[both] += _share_shift(force[both], moment[both], shares[both], prior[both], com[both],
+                                 sole.rows(both), along[both], free_sd, lower[both],
+                                 upper[both])[:, None] * np.array([1.0, -1.0])
+    foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
+    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
+    x = _bounded_least_norm(a, x0, spread, moment - c, lower, upper)
+    torque = np.zeros_like(foot_force)
+    torque[..., 2] = x[:, [2, 5]]
+    return _FootLoads(force=foot_force, cop=sole.point(x[:, [0, 3]], x[:, [1, 4]]),
+                      torque=torque, loaded=shares > 0)
+
+
+def _measured_loads(grf: GroundForces, moment: np.ndarray) -> _FootLoads:
+    """The measured wrenches `grf` (at the trajectory's samples), registered to the model.
+
+    The lab's and the model's origins differ: the file's pelvis translation refers to its own
+    model's pelvis origin (OpenSim's gait models: ~7 cm in front of the hip joints, exosim's: on
+    them), so the feet of the model do not stand where the lab's did. The centres of pressure
+    are therefore put on the model's floor (z = 0) and shifted horizontally by the one constant
+    offset that best balances the total external `moment` (T, 3, about the origin) the motion
+    needs, in least squares over the record. On OpenSim's subject01 that shift is 71 mm
+    forward (gait2392's hip joints lie 70.7 mm behind its pelvis origin, unscaled) and 30 mm to
+    the left (where the walk lies on the treadmill; the record has no lateral pelvis position).
+    """
+    force, torque = grf.force_n, grf.torque_nm
+    cop = grf.point_m * np.array([1.0, 1.0, 0.0])
+    unexplained = moment - _feet_sum(cross(cop, force) + torque)  # (T, 3)
+    total = _feet_sum(force)
+    # Shifting every CoP by s = (s_x, s_y, 0) adds s × F = s_x (e_x × F) + s_y (e_y × F).
+    lever = np.stack([cross(np.broadcast_to(axis, total.shape), total)
+                      for axis in np.eye(3)[:2]], -1)  # (T, 3, 2)
+    shift = np.array([*np.linalg.lstsq(lever.reshape(-1, 2), unexplained.reshape(-1),
+                                       rcond=None)[0], 0.0])
+    return _FootLoads(force=force, cop=cop + shift, torque=torque, loaded=grf.stance(),
+                      cop_shift=shift)
+
+
+def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory,
+                     grf: GroundForces | None = None) -> IDResult:
+    """Joint moments, ground reaction forces and pelvis residuals along `trajectory`.
+
+    Args:
+        built: the subject's model.
+        trajectory: the motion.
+        grf: measured ground forces (`measured.read_ground_forces`), covering the trajectory's
+            times: applied at the feet in place of the kinematics-only estimate (`_measured_loads`);
+            what they leave unbalanced is the pelvis residual.
+    """
     model = built.model
     qpos, qvel, qacc = trajectory.mujoco_state(model)
     dofs = [model.joint(j).dofadr[0] for j in HINGE_JOINTS]
@@ -513,32 +606,14 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     force = qfrc[:, root_dof:root_dof + 3]
     moment_pelvis = np.einsum("tij,tj->ti", pelvis_mat, qfrc[:, root_dof + 3:root_dof + 6])
     moment = moment_pelvis + cross(pelvis_pos, force)
-
-    ends = found.site_pos[:, [[model.site(f"sole_{e}_{s}").id for s in SIDES]
-                              for e in ("heel", "toe")]]  # (T, heel / toe, side, 3)
-    sole = _Soles.along_belt(ends[:, 0], ends[:, 1])
-    progress = stance_progress(trajectory.stance, round(TYPICAL_STANCE_S * trajectory.rate_hz))
-    along = COP_PRIOR_START + (COP_PRIOR_END - COP_PRIOR_START) * progress
-    prior = sole.point(along * sole.length, np.zeros_like(along))  # (T, 2, 3), on the belt
-    shares = load_shares(trajectory.stance, trajectory.rate_hz, force, moment, prior[..., :2])
-    free_sd = FREE_MOMENT_SD_NM_PER_KG * built.person_mass_kg()
-    lower, upper = sole.bounds(built.dims.foot_width_m / 2)
-    # Over double support the share itself may move where that balances the horizontal moments
-    # better than the feet's centres of pressure alone can.
-    both = np.flatnonzero((shares > 0).all(1))
-    shares[both] += _share_shift(force[both], moment[both], shares[both], prior[both], com[both],
-                                 sole.rows(both), along[both], free_sd, lower[both],
-                                 upper[both])[:, None] * np.array([1.0, -1.0])
-    foot_force = split_force(force, shares, prior, com)  # (T, 2, 3)
-    a, x0, spread, c = _cop_system(foot_force, sole, along, shares > 0, free_sd)
-    x = _bounded_least_norm(a, x0, spread, moment - c, lower, upper)
-    cop3 = sole.point(x[:, [0, 3]], x[:, [1, 4]])
-    free = np.stack([x[:, 2], x[:, 5]], 1)
+    if grf is None:
+        loads = _estimated_loads(built, trajectory, found, force, moment)
+    else:
+        loads = _measured_loads(grf.at(trajectory.time_s), moment)
 
     # Residual on the pelvis: what the feet do not supply.
-    applied_moment = _feet_sum(cross(cop3, foot_force))
-    applied_moment[:, 2] += free[:, 0] + free[:, 1]
-    residual_force = force - _feet_sum(foot_force)
+    applied_moment = _feet_sum(cross(loads.cop, loads.force) + loads.torque)
+    residual_force = force - _feet_sum(loads.force)
     # About the origin, then moved to the pelvis origin: M(o) = M(0) - o × F.
     residual_moment = moment - applied_moment - cross(pelvis_pos, residual_force)
 
@@ -548,16 +623,14 @@ def inverse_dynamics(built: HumanoidModel, trajectory: Trajectory) -> IDResult:
     legs = [HINGE_JOINTS.index(f"{j}_{s}") for s in SIDES for j in LEG_JOINTS]
     leg_cdof = found.cdof[:, consecutive([dofs[j] for j in legs])].reshape(
         len(qfrc), len(SIDES), len(LEG_JOINTS), 6)
-    torque = cross(cop3 - com[:, None], foot_force)
-    torque[..., 2] += free
-    wrench = np.concatenate([torque, foot_force], -1)  # (T, side, 6)
+    torque = cross(loads.cop - com[:, None], loads.force) + loads.torque
+    wrench = np.concatenate([torque, loads.force], -1)  # (T, side, 6)
     moments[:, consecutive(legs)] -= np.einsum("tsjk,tsk->tsj", leg_cdof, wrench).reshape(
         len(qfrc), len(legs))
     velocity = qvel[:, hinge_dofs]
-    loaded = shares > 0
-    cop3 = np.where(loaded[..., None], cop3, np.nan)
     return IDResult(time_s=trajectory.time_s, joint_names=HINGE_JOINTS, moment_nm=moments,
-                    power_w=moments * velocity, grf_n=foot_force, cop_m=cop3,
-                    free_moment_nm=np.where(loaded, free, 0.0),
+                    power_w=moments * velocity, grf_n=loads.force,
+                    cop_m=np.where(loads.loaded[..., None], loads.cop, np.nan),
+                    free_moment_nm=np.where(loads.loaded, loads.torque[..., 2], 0.0),
                     residual_force_n=residual_force, residual_moment_nm=residual_moment,
-                    mass_kg=built.person_mass_kg())
+                    mass_kg=built.person_mass_kg(), cop_shift_m=loads.cop_shift)

@@ -11,7 +11,13 @@ import pytest
 
 from exosim.dynamics import inverse_dynamics
 from exosim.io import DEFAULT_CUTOFF_HZ, Kinematics, read_kinematics, read_opensim_table
-from exosim.measured import trajectory_from_kinematics
+from exosim.measured import (
+    DEFAULT_GRF_MAP,
+    GRF_STANCE_N,
+    GroundForces,
+    read_ground_forces,
+    trajectory_from_kinematics,
+)
 from exosim.model import FOOT_CONTACTS, SIDES, HumanoidModel, build
 from exosim.subject import Subject
 from exosim.trajectory import COORDINATES
@@ -19,6 +25,7 @@ from exosim.trajectory import COORDINATES
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "tests" / "data"
 IK, ID = DATA / "subject01_walk_IK.mot", DATA / "subject01_walk_ID.sto"
+GRF = DATA / "subject01_walk_grf.mot"
 SUBJECT = Subject(height_m=1.9, mass_kg=72.6, name="subject01")
 RIGHT_STRIKES_S = (0.6183, 1.8533)  # force plates, tests/data/README.md
 
@@ -132,18 +139,148 @@ def test_id_cli_bad_input_exits_2_without_output(tmp_path, make, message):
     assert not out.exists()
 
 
-def test_comparison_with_opensim_inverse_dynamics():
+def compare_module():
     spec = importlib.util.spec_from_file_location(
         "compare_opensim_subject01", REPO / "scripts" / "compare_opensim_subject01.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    comparison = module.compare(IK, ID, mass_kg=72.6, height_m=1.9)
+    return module
+
+
+def test_comparison_with_opensim_inverse_dynamics():
+    comparison = compare_module().compare(IK, ID, mass_kg=72.6, height_m=1.9)
     assert len(comparison["time_s"]) >= 140
     for side in SIDES:
-        # Measured 0.82 (l) / 0.86 (r), RMSE 0.45 / 0.38 Nm/kg; outside double support the
-        # agreement is far closer (r 0.92 / 0.98).
-        assert comparison[f"correlation_{side}"] > 0.7
-        assert comparison[f"rmse_{side}_nm_per_kg"] < 0.6
+        # Kinematics only, hip: measured r 0.92 (l) / 0.95 (r), RMSE 0.14 / 0.10 Nm/kg.
+        assert comparison[f"correlation_hip_{side}"] > 0.7
+        assert comparison[f"rmse_hip_{side}_nm_per_kg"] < 0.6
+
+
+def test_measured_forces_reproduce_opensim_inverse_dynamics():
+    """The same kinematics and force plates as OpenSim's ID. Measured (1.9 m): r hip 0.983 /
+    0.980, knee 0.997 / 0.997, ankle 0.998 / 0.999 (l / r); RMSE hip 0.08 / 0.09, knee 0.03 /
+    0.04, ankle 0.10 / 0.12 Nm/kg. The hip is held to 0.97, not 0.98: exosim's segments come from
+    height and mass tables, not subject01.osim (torso 35.7 vs 33.1 kg, pelvis 8.1 vs 11.4 kg,
+    thigh 10.3 vs 9.0 kg), the height is uncertain (hip r 0.985 at 1.8 m, 0.96-0.97 at 2.0 m),
+    and the one registration shift balances the whole body, trunk included, leaving the
+    stance hip moment 0.07 Nm/kg more extensor than OpenSim's."""
+    comparison = compare_module().compare(IK, ID, mass_kg=72.6, height_m=1.9, grf_path=GRF)
+    assert len(comparison["time_s"]) >= 140
+    for side in SIDES:
+        assert comparison[f"correlation_hip_{side}"] > 0.97
+        assert comparison[f"rmse_hip_{side}_nm_per_kg"] < 0.15
+        for joint in ("knee", "ankle"):
+            assert comparison[f"correlation_{joint}_{side}"] > 0.98
+            assert comparison[f"rmse_{joint}_{side}_nm_per_kg"] < 0.2
+    # gait2392's hip joints lie 70.7 mm behind its pelvis origin (unscaled), exosim's under it.
+    assert 0.05 < comparison["cop_shift_m"][0] < 0.09
+    # What the measured forces leave unbalanced: OpenSim's own pelvis residual is 0.046 BW RMS.
+    assert comparison["residual_force_rms_bw"] < 0.1
+
+
+def test_measured_forces_set_the_stance_of_the_force_plates():
+    grf = read_ground_forces(GRF)
+    trajectory = trajectory_from_kinematics(read_kinematics(IK), SUBJECT, grf=grf)
+    assert trajectory.info["stance_from"] == "forces"
+    strikes = trajectory.time_s[trajectory.heel_strikes()[:, 1]]
+    np.testing.assert_allclose(strikes, RIGHT_STRIKES_S, atol=0.011)  # one sample at 100 Hz
+    # The frame: OpenSim's +Y up is z, +Z right is -y; the right foot stands right of the left.
+    loaded = grf.stance().all(1)
+    assert (grf.force_n[..., 2][grf.stance()] > 0).all()
+    assert (grf.point_m[loaded, 1, 1] < grf.point_m[loaded, 0, 1]).all()
+
+
+def test_the_estimate_s_own_wrenches_applied_as_measured_give_its_moments():
+    """Feeding the kinematics-only estimate's foot wrenches back as measured forces applies them
+    at the same feet: the same joint moments, no registration shift (they already balance the
+    motion) and the same residuals."""
+    trajectory = trajectory_from_kinematics(read_kinematics(IK), SUBJECT)
+    built = build(SUBJECT, exo=None, scene="none")
+    estimate = inverse_dynamics(built, trajectory)
+    cop = np.nan_to_num(estimate.cop_m)
+    torque = np.zeros_like(estimate.grf_n)
+    torque[..., 2] = estimate.free_moment_nm
+    forces = GroundForces(time_s=trajectory.time_s, force_n=estimate.grf_n, point_m=cop,
+                          torque_nm=torque, source="estimate")
+    measured = inverse_dynamics(built, trajectory, forces)
+    assert np.abs(measured.cop_shift_m).max() < 2e-3  # m
+    np.testing.assert_allclose(measured.moment_nm, estimate.moment_nm, atol=0.2)  # Nm
+    np.testing.assert_allclose(measured.residual_moment_nm, estimate.residual_moment_nm,
+                               atol=0.2)
+
+
+def opensim_grf_columns(prefixes: dict[str, tuple[str, str]]) -> dict[str, np.ndarray]:
+    """subject01's force-plate columns renamed to other (force, torque) prefixes per foot."""
+    columns = read_opensim_table(GRF).columns
+    renamed = {"time": columns["time"]}
+    for side, (force, torque) in prefixes.items():
+        default = DEFAULT_GRF_MAP[side]
+        default_torque = default.replace("force", "torque")
+        for name, values in columns.items():
+            if name.startswith(default):
+                renamed[force + name.removeprefix(default)] = values
+            elif name.startswith(default_torque):
+                renamed[torque + name.removeprefix(default_torque)] = values
+    return renamed
+
+
+def test_grf_map_names_other_labs_columns_and_a_window_of_forces_is_enough(tmp_path, plain):
+    """Rajagopal-style columns (ground_force_l_vx, ground_torque_l_x) read with --grf-map give
+    the default reading; forces covering 0.5-1.5 s only cut the record to that window, with the
+    moments of the whole record there."""
+    prefixes = {"l": "ground_force_l_", "r": "ground_force_r_"}
+    path = write_mot(tmp_path / "grf.mot", opensim_grf_columns(
+        {side: (prefix, f"ground_torque_{side}_") for side, prefix in prefixes.items()}))
+    renamed, default = read_ground_forces(path, prefixes), read_ground_forces(GRF)
+    for field in ("force_n", "point_m", "torque_nm"):
+        np.testing.assert_allclose(getattr(renamed, field), getattr(default, field), atol=1e-6)
+    with pytest.raises(ValueError, match=r"no columns \['1_ground_force_vx'.*--grf-map"):
+        read_ground_forces(path)
+    columns = read_opensim_table(GRF).columns
+    window = (columns["time"] >= 0.5) & (columns["time"] <= 1.5)
+    part = write_mot(tmp_path / "part.mot", {k: v[window] for k, v in columns.items()})
+    whole = trajectory_from_kinematics(read_kinematics(IK), SUBJECT, grf=default)
+    cut = trajectory_from_kinematics(read_kinematics(IK), SUBJECT, grf=read_ground_forces(part))
+    assert cut.time_s[0] >= 0.5 and cut.time_s[-1] <= 1.5 and len(cut) >= 99
+    built = build(SUBJECT, exo=None, scene="none")
+    ours = inverse_dynamics(built, cut, read_ground_forces(part))
+    theirs = inverse_dynamics(built, whole, default)
+    at = np.searchsorted(whole.time_s, cut.time_s - 1e-9)
+    np.testing.assert_array_equal(cut.stance, whole.stance[at])
+    # Nm/kg; the registration shift is fitted on the window (the sagittal moments measured
+    # within 0.031; the frontal ones, of a planar record that cannot balance, within 0.16).
+    gap = max(np.abs(ours.moment(joint) - theirs.moment(joint)[at]).max() for joint in SAGITTAL)
+    assert gap / ours.mass_kg < 0.05
+
+
+def test_missing_force_values_only_where_the_foot_is_unloaded(tmp_path):
+    columns = read_opensim_table(GRF).columns
+    swing = columns["1_ground_force_vy"] < GRF_STANCE_N  # left foot unloaded
+    gaps = {**columns, "1_ground_force_px": np.where(swing, np.nan, columns["1_ground_force_px"])}
+    forces = read_ground_forces(write_mot(tmp_path / "gaps.mot", gaps))
+    assert np.isfinite(forces.point_m).all() and (forces.force_n[swing, 0] == 0).all()
+    loaded = np.flatnonzero(~swing)[10]
+    bad = {**columns, "ground_force_vx": columns["ground_force_vx"].copy(),
+           "1_ground_force_vx": np.where(np.arange(len(swing)) == loaded, np.nan,
+                                         columns["1_ground_force_vx"])}
+    with pytest.raises(ValueError, match=r"missing value \(NaN\) for foot_l at time"):
+        read_ground_forces(write_mot(tmp_path / "bad.mot", bad))
+
+
+def test_id_cli_with_measured_forces(tmp_path):
+    out = tmp_path / "id.csv"
+    result = run_id("--kinematics", str(IK), "--grf", str(GRF), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "measured" in result.stdout and "CoPs shifted" in result.stdout
+    mapped = write_mot(tmp_path / "grf.mot", opensim_grf_columns(
+        {side: (f"{side}_", f"{side}_torque_") for side in SIDES}))
+    result = run_id("--kinematics", str(IK), "--grf", str(mapped), "--grf-map", "l=l_,r=r_")
+    assert result.returncode == 0, result.stderr
+    for args, message in ((("--grf-map", "l=l_,r=r_"), "names the columns of a --grf file"),
+                          (("--grf", str(GRF), "--grf-map", "l=l_"), "give both feet's"),
+                          (("--grf", str(mapped)), "say which prefix is which foot")):
+        result = run_id("--kinematics", str(IK), *args)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
 # Records of other labs' models, made from subject01 (generated here, not measured).
