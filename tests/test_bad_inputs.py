@@ -13,8 +13,10 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -33,6 +35,7 @@ from exosim.gait import reference_gait
 from exosim.gait_figure import gait_cycle_figure
 from exosim.model import build
 from exosim.protocols import make_protocol
+from exosim.runs.cells import CELLS_DIR
 from exosim.sim import SimConfig
 from exosim.subject import Subject
 
@@ -216,6 +219,38 @@ def test_a_folder_without_write_permission_is_refused(tmp_path):
     locked.mkdir(mode=0o555)
     with pytest.raises(ValueError, match=r"cannot write in the folder .*locked"):
         check_outputs(files={"--out": locked / "new" / "x.csv"})
+
+
+def _sweep(out: Path) -> list[str]:
+    """Two cells of 3 s, a task each, on one worker."""
+    return [sys.executable, "-m", "exosim", "sweep", "--speeds", "0.8,1.0", "--conditions",
+            "no-exo", "--seconds", "3", "--workers", "1", "--out", str(out)]
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_ends_a_sweep_cleanly_and_a_restart_resumes(tmp_path, signum, code):
+    """The signal goes to the whole process group, as a terminal's Ctrl-C does, once the first
+    cell is stored: one line, exit code 128 + signal, no traceback, the cell kept and not run
+    again."""
+    out, environ = tmp_path / "sweep", {**os.environ, "MUJOCO_GL": "disable"}
+    process = subprocess.Popen(_sweep(out), env=environ, start_new_session=True, text=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not list((out / CELLS_DIR).glob("*.json")):
+        assert process.poll() is None and time.monotonic() < deadline, "no cell stored"
+        time.sleep(0.05)
+    os.killpg(process.pid, signum)
+    stderr = process.communicate(timeout=120)[1]
+    assert process.returncode == code
+    assert "Traceback" not in stderr
+    name = signal.Signals(signum).name
+    assert f"exosim sweep: stopped by {name}; results already written are kept" in stderr
+    kept = {path.name: path.stat().st_mtime_ns for path in (out / CELLS_DIR).glob("*.json")}
+    assert len(kept) == 1
+    done = subprocess.run(_sweep(out), env=environ, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "1 cell(s) run, 1 already done (2 ok" in done.stdout
+    assert {name: (out / CELLS_DIR / name).stat().st_mtime_ns for name in kept} == kept
 
 
 def errors_page() -> str:

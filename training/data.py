@@ -49,7 +49,7 @@ import hashlib
 import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, fields
 from io import BytesIO
 from pathlib import Path
@@ -73,7 +73,7 @@ from exosim.exo import ExoSpec
 from exosim.files import write_bytes_atomic, write_json_atomic
 from exosim.gait import reference_gait
 from exosim.model import build
-from exosim.parallel import single_threaded_workers
+from exosim.parallel import worker_pool
 from exosim.protocols import SpeedProfile, make_protocol
 from exosim.sensors import DERIVATIVE_CUTOFF_HZ, differentiate, encode
 from exosim.subject import HEIGHT_RANGE_M, MASS_RANGE_KG, Subject
@@ -301,7 +301,7 @@ def generate(config: DatasetConfig, folder: str | os.PathLike[str], workers: int
               disable=not progress) as bar:
         if todo:
             n_workers = workers or min(len(todo), os.cpu_count() or 1)
-            with ProcessPoolExecutor(n_workers, mp_context=single_threaded_workers()) as pool:
+            with worker_pool(n_workers) as pool:
                 futures = [pool.submit(_generate_subject, config, i, s, str(folder), digest)
                            for i, s in todo]
                 try:

@@ -18,11 +18,11 @@ from __future__ import annotations
 import os
 import socket
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from exosim.parallel import single_thread_environment, single_threaded_workers
+from exosim.parallel import single_thread_environment, worker_pool
 
 EXECUTORS = ("local", "ray")
 _CONNECT_TIMEOUT_S = 5.0
@@ -59,7 +59,7 @@ class LocalExecutor:
         if not items:
             return
         workers = min(self.workers, len(items))
-        with ProcessPoolExecutor(workers, mp_context=single_threaded_workers()) as pool:
+        with worker_pool(workers) as pool:
             futures = {pool.submit(fn, item): item for item in items}
             try:
                 for future in as_completed(futures):
