@@ -19,6 +19,17 @@ from the axes: OpenSim's gait models rotate the pelvis about Z, X, Y in that ord
 planar and has neither); `knee_angle_*` (+ extension) → `knee_flexion_*` = -knee_angle;
 `ankle_angle_*` → `ankle_dorsiflexion_*`; `subtalar_angle_*` (+ inversion, gait2392) →
 `subtalar_inversion_*`; hip and lumbar coordinates keep their names and signs.
+
+Units are checked on import (`_check_angle_units`), on every angle but `pelvis_rotation` (a
+heading, which may turn any amount overground):
+- an angle beyond `MAX_JOINT_ANGLE_RAD` (180 deg), which no human joint reaches, is refused; when
+  the file's numbers are within it in degrees, they are degrees labelled as radians
+  (`inDegrees=no`, or a CSV's `_rad` column);
+- a file declaring `inDegrees=yes` whose every angle stays within ±π (its numbers, i.e. ±3.1 deg)
+  while the hips move through at least `_WALKING_ROM_RAD`'s 0.4 and the knees through 0.7 (23
+  and 40 deg were they radians; walking moves them through about 40 and 60 deg) is radians
+  labelled as degrees, and refused. A still record in degrees passes: its joints do not sweep
+  0.4 and 0.7 deg while every one stays within 3.1 deg unless it fidgets at that scale.
 """
 
 from __future__ import annotations
@@ -62,6 +73,10 @@ _OPENSIM_TO_HUMANOID: dict[str, tuple[str, float]] = {
 """OpenSim coordinate → (humanoid coordinate, sign)."""
 
 _HUMANOID_TO_OPENSIM = {name: os_name for os_name, (name, _) in _OPENSIM_TO_HUMANOID.items()}
+MAX_JOINT_ANGLE_RAD = np.pi
+"""No human joint (nor the pelvis' tilt and obliquity) turns beyond 180 deg from neutral."""
+_WALKING_ROM_RAD = {"hip_flexion": 0.4, "knee_flexion": 0.7}
+"""Least ranges of motion, rad, of a walking record's sagittal hips and knees (module docstring)."""
 _UNIT_SUFFIXES = ("rad", "deg", "m", "mm", "cm")
 
 
@@ -323,6 +338,7 @@ def read_kinematics(path: str | os.PathLike[str],
     if missing:
         raise ValueError(f"{where}: missing required columns {missing}; the file has "
                          f"{list(table.columns)}")
+    _check_angle_units(table, coordinates, suffix)
     return Kinematics(time_s=table.time_s, coordinates=coordinates, extras=extras, source=where)
 
 
@@ -339,6 +355,41 @@ def _from_opensim(table: Table) -> tuple[dict[str, np.ndarray], dict[str, np.nda
         coordinates[humanoid] = sign * (np.deg2rad(values) if angular and table.in_degrees
                                         else values)
     return coordinates, extras
+
+
+def _check_angle_units(table: Table, coordinates: Mapping[str, np.ndarray], suffix: str) -> None:
+    """ValueError naming the column and the likely cause when the angles' units look wrong (the
+    module docstring's rules); `coordinates` in rad."""
+    angles = {name: values for name, values in coordinates.items()
+              if COORDINATE_UNITS[name] == "rad" and name != "pelvis_rotation"}
+    if not angles:
+        return
+    column = {name: (_HUMANOID_TO_OPENSIM[name] if suffix != ".csv" else f"{name}_rad")
+              for name in angles}
+    name = max(angles, key=lambda n: np.abs(angles[n]).max())
+    largest = float(np.abs(angles[name]).max())
+    if largest > MAX_JOINT_ANGLE_RAD:
+        if (suffix == ".csv" or not table.in_degrees) and largest <= 180:  # degrees as rad
+            label, fix = (("the column names say rad", "convert them to rad") if suffix == ".csv"
+                          else ("the header says inDegrees=no", "set inDegrees=yes"))
+            raise ValueError(f"{table.path}: {column[name]} reaches {largest:g}, as rad "
+                             f"{np.degrees(largest):.0f} deg, beyond any human joint (180 deg); "
+                             f"the values look like degrees, but {label}: {fix}")
+        raise ValueError(f"{table.path}: {column[name]} reaches {np.degrees(largest):.0f} deg, "
+                         f"beyond any human joint (180 deg); check the file's units")
+    if not table.in_degrees:
+        return
+    numbers = {n: np.degrees(values) for n, values in angles.items()}  # as in the file
+    moves = {joint: max((np.ptp(values) for n, values in numbers.items()
+                         if n.startswith(joint)), default=0.0)
+             for joint in _WALKING_ROM_RAD}
+    if (max(np.abs(values).max() for values in numbers.values()) <= np.pi
+            and all(moves[joint] >= least for joint, least in _WALKING_ROM_RAD.items())):
+        raise ValueError(f"{table.path}: the header says inDegrees=yes, but every angle stays "
+                         f"within ±{np.pi:.2f} deg while the hips move through "
+                         f"{moves['hip_flexion']:.2f} and the knees through "
+                         f"{moves['knee_flexion']:.2f}: the values look like radians (walking "
+                         f"moves them about 0.7 and 1.1 rad); set inDegrees=no")
 
 
 _CSV_COLUMNS = {f"{name}_{unit}": name for name, unit in COORDINATE_UNITS.items()}

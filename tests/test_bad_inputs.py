@@ -23,6 +23,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import exosim.envs  # noqa: F401  registers the env ids
@@ -33,6 +34,7 @@ from exosim.envs.hip_exo import HipExoEnv
 from exosim.files import check_outputs
 from exosim.gait import reference_gait
 from exosim.gait_figure import gait_cycle_figure
+from exosim.io import read_kinematics
 from exosim.model import build
 from exosim.protocols import make_protocol
 from exosim.runs.cells import CELLS_DIR
@@ -44,10 +46,41 @@ PAGE = Path(__file__).parents[1] / "docs" / "errors.md"
 IK_MOT = DATA / "subject01_walk_IK.mot"
 
 
+def _subject01() -> tuple[list[str], np.ndarray]:
+    """Column names and rows (T, C) of OpenSim's subject01 walk, angles in degrees."""
+    lines = IK_MOT.read_text().split("endheader\n")[1].splitlines()
+    return lines[0].split("\t"), np.array([[float(v) for v in line.split()]
+                                           for line in lines[1:]])
+
+
+def _write_mot(path: Path, names: list[str], rows: np.ndarray, in_degrees: bool) -> None:
+    """An OpenSim coordinates table of `rows`, its header declaring `in_degrees`."""
+    header = (f"Coordinates\nversion=1\nnRows={len(rows)}\nnColumns={len(names)}\n"
+              f"inDegrees={'yes' if in_degrees else 'no'}\nendheader\n")
+    path.write_text(header + "\t".join(names) + "\n"
+                    + "".join("\t".join(f"{v:.8f}" for v in row) + "\n" for row in rows))
+
+
+def _angles(names: list[str]) -> list[int]:
+    """Indices of the angle columns (all but time and the pelvis translations)."""
+    return [i for i, name in enumerate(names)
+            if name not in ("time", "pelvis_tx", "pelvis_ty", "pelvis_tz")]
+
+
 def _make_files(folder: Path) -> None:
-    """The files the cases name: walk.mot (OpenSim subject01's kinematics), g.csv (exosim hip
-    columns), file.txt (a plain file), header.csv (a subjects file without people)."""
+    """The files the cases name: walk.mot (OpenSim subject01's kinematics), deg_as_rad.mot (it
+    labelled inDegrees=no), rad_as_deg.mot (its angles in rad, labelled inDegrees=yes),
+    g.csv (exosim hip columns), g_deg.csv (the same in degrees), file.txt (a plain file),
+    header.csv (a subjects file without people)."""
     shutil.copy(IK_MOT, folder / "walk.mot")
+    names, rows = _subject01()
+    _write_mot(folder / "deg_as_rad.mot", names, rows, in_degrees=False)
+    radians = rows.copy()
+    radians[:, _angles(names)] = np.radians(rows[:, _angles(names)])
+    _write_mot(folder / "rad_as_deg.mot", names, radians, in_degrees=True)
+    (folder / "g_deg.csv").write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad\n"
+                                      + "".join(f"{k / 100:g},{30 * np.sin(k / 20):.4f},-5\n"
+                                                for k in range(300)))
     (folder / "header.csv").write_text("height_m,mass_kg\n")
     (folder / "g.csv").write_text("time_s,hip_flexion_l_rad,hip_flexion_r_rad\n"
                                   + "".join(f"{k / 100:g},0.1,-0.1\n" for k in range(300)))
@@ -81,6 +114,15 @@ CASES = (
     Case("exosim sweep --out file.txt", "--out file.txt is a file; give a folder"),
     Case("exosim search --out file.txt", "--out file.txt is a file; give a folder"),
     Case("exosim simulate --out /sys/r.json", "--out: cannot write in the folder /sys"),
+    # units on import
+    Case("exosim id --kinematics deg_as_rad.mot --mass 72.6 --height 1.8",
+         "the values look like degrees, but the header says inDegrees=no: set inDegrees=yes"),
+    Case("exosim id --kinematics rad_as_deg.mot --mass 72.6 --height 1.8",
+         "the header says inDegrees=yes, but every angle stays within ±3.14 deg"),
+    Case("exosim estimate --kinematics rad_as_deg.mot --mass 72.6 --height 1.8 --out e.csv",
+         "the values look like radians (walking moves them about 0.7 and 1.1 rad)"),
+    Case("exosim estimate --kinematics g_deg.csv --mass 70 --height 1.75 --out e.csv",
+         "the values look like degrees, but the column names say rad: convert them to rad"),
     # run lengths and delays
     Case("exosim simulate --controller oracle --delta 0.123 --out r.json",
          "--delta: [0.123] s are not whole control ticks (0.01 s at 100 Hz)"),
@@ -219,6 +261,22 @@ def test_a_folder_without_write_permission_is_refused(tmp_path):
     locked.mkdir(mode=0o555)
     with pytest.raises(ValueError, match=r"cannot write in the folder .*locked"):
         check_outputs(files={"--out": locked / "new" / "x.csv"})
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.1])
+def test_still_records_in_degrees_pass_the_unit_check(tmp_path, scale):
+    """subject01's first pose held for 2 s, and the same pose shrunk to within ±3 deg with 0.1 deg
+    of noise: nothing walks, nothing is refused."""
+    names, rows = _subject01()
+    still = np.repeat(rows[:1], 200, axis=0)
+    still[:, 0] = np.arange(200) / 100
+    angles = _angles(names)
+    still[:, angles] = scale * still[:, angles] + np.random.default_rng(0).normal(
+        0.0, 0.1, (200, len(angles)))
+    _write_mot(tmp_path / "still.mot", names, still, in_degrees=True)
+    kinematics = read_kinematics(tmp_path / "still.mot")
+    assert np.degrees(kinematics.coordinates["hip_flexion_l"]).mean() == pytest.approx(
+        scale * rows[0, names.index("hip_flexion_l")], abs=0.05)
 
 
 def _sweep(out: Path) -> list[str]:
