@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -71,7 +72,9 @@ def _make_files(folder: Path) -> None:
     """The files the cases name: walk.mot (OpenSim subject01's kinematics), deg_as_rad.mot (it
     labelled inDegrees=no), rad_as_deg.mot (its angles in rad, labelled inDegrees=yes),
     g.csv (exosim hip columns), g_deg.csv (the same in degrees), file.txt (a plain file),
-    header.csv (a subjects file without people)."""
+    header.csv (a subjects file without people), junk/ (a folder of other files)."""
+    (folder / "junk").mkdir()
+    (folder / "junk" / "note.txt").write_text("not a dataset\n")
     shutil.copy(IK_MOT, folder / "walk.mot")
     names, rows = _subject01()
     _write_mot(folder / "deg_as_rad.mot", names, rows, in_degrees=False)
@@ -123,6 +126,10 @@ CASES = (
          "the values look like radians (walking moves them about 0.7 and 1.1 rad)"),
     Case("exosim estimate --kinematics g_deg.csv --mass 70 --height 1.75 --out e.csv",
          "the values look like degrees, but the column names say rad: convert them to rad"),
+    # datasets and training
+    Case("exosim train --experiment ship --data junk --out e",
+         "junk holds ['note.txt'] but no dataset (manifest.json); nothing was changed"),
+    Case("exosim dataset --out junk", "junk holds ['note.txt'] but no dataset (manifest.json)"),
     # run lengths and delays
     Case("exosim simulate --controller oracle --delta 0.123 --out r.json",
          "--delta: [0.123] s are not whole control ticks (0.01 s at 100 Hz)"),
@@ -277,6 +284,16 @@ def test_still_records_in_degrees_pass_the_unit_check(tmp_path, scale):
     kinematics = read_kinematics(tmp_path / "still.mot")
     assert np.degrees(kinematics.coordinates["hip_flexion_l"]).mean() == pytest.approx(
         scale * rows[0, names.index("hip_flexion_l")], abs=0.05)
+
+
+def test_an_experiment_needs_two_training_people():
+    """Two people split into folds of one: one body to train on is refused before any run."""
+    from training.experiments import make_splits  # imports torch
+
+    with pytest.raises(ValueError, match=r"people leaves 1 to train on .*needs at least 2: give "
+                                         r"a dataset of at least 4 people"):
+        make_splits(SimpleNamespace(subject_ids=("s00", "s01")), seed=0, window=100,
+                    eval_stride=10, folds=2)
 
 
 def _sweep(out: Path) -> list[str]:

@@ -286,9 +286,17 @@ def generate(config: DatasetConfig, folder: str | os.PathLike[str], workers: int
     Args:
         workers: worker processes (default: one per core, at most one per subject to do).
         progress: show a progress bar (one step per subject).
+
+    Raises:
+        ValueError: `folder` holds other files and no dataset (nothing is changed).
     """
     folder = Path(folder)
     manifest_path = folder / MANIFEST
+    others = sorted(p.name for p in folder.iterdir() if p.name != SUBJECTS_DIR) \
+        if folder.is_dir() and not manifest_path.exists() else []
+    if others:
+        raise ValueError(f"{folder} holds {others[:5]} but no dataset ({MANIFEST}); nothing was "
+                         f"changed: give a dataset folder, an empty one or a new one")
     if manifest_path.exists():
         with contextlib.suppress(ValueError):
             return load(folder, config)

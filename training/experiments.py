@@ -112,6 +112,8 @@ GENERALIZATION_ESTIMATORS = ("fcnn", "cnn", "tcn")
 DEFAULT_METHODS = {"accuracy": METHODS, "generalization": ("b1", "b2", "gmf"), "ship": ("gmf",)}
 SHIPPED_WEIGHTS = "gmf_gru.safetensors"
 RUNS_DIR = "runs"
+MIN_TRAIN_SUBJECTS = 2
+"""Fewest people an experiment trains on (one body cannot show a generalisation)."""
 TRACE_SPEED_M_S = 1.25
 TRACE_S = 3.0
 """The moment trace of a record: the first test subject's hold nearest `TRACE_SPEED_M_S`, its
@@ -293,6 +295,11 @@ def make_splits(dataset: Dataset, seed: int, window: int, eval_stride: int, fold
     else:
         split = study_split(dataset, seed=seed)
         train_ids, test_ids = split.train_ids, split.test_ids
+    if len(train_ids) < MIN_TRAIN_SUBJECTS:
+        raise ValueError(f"the split of the dataset's {len(dataset.subject_ids)} people leaves "
+                         f"{len(train_ids)} to train on ({', '.join(train_ids)}); an experiment "
+                         f"needs at least {MIN_TRAIN_SUBJECTS}: give a dataset of at least "
+                         f"{2 * MIN_TRAIN_SUBJECTS} people (exosim dataset --subjects)")
     train_recordings = dataset.recordings(train_ids)
     block_s = min(len(r.kinematics) for r in train_recordings) / dataset.config.rate_hz / 5
     train_set, val_set = split_time_blocks(train_recordings, 0.2, block_s, window)
@@ -485,17 +492,18 @@ def run_experiment(config: ExperimentConfig, dataset: Dataset, out: str | os.Pat
     """Runs (or resumes) `config` on `dataset`, writes everything into `out`; the results.
 
     Raises:
-        ValueError: a dataset whose window count leaves no training or validation windows.
+        ValueError: a split with fewer than `MIN_TRAIN_SUBJECTS` training people, or a dataset
+            whose window count leaves no training or validation windows (nothing is written).
     """
     from training.report import body_parameter_share, write_report
 
     out = Path(out)
-    runs = out / RUNS_DIR
-    runs.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     window = TrainConfig().window
     splits = make_splits(dataset, config.seed, window, config.budget.eval_stride, config.folds,
                          config.fold)
+    runs = out / RUNS_DIR
+    runs.mkdir(parents=True, exist_ok=True)
     base = {"dataset": dataset.config_hash, "train_ids": splits.train_ids,
             "test_ids": splits.test_ids, "eval_stride": config.budget.eval_stride}
     records: dict[str, dict] = {}
