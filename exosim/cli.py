@@ -396,7 +396,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def cmd_estimate(args: argparse.Namespace) -> None:
     """Hip moments estimated from recorded kinematics by trained weights; RMSE when known."""
-    check_outputs(files={"--out": args.out, "--out's metrics": args.out.with_suffix(".json")},
+    check_outputs(files={"the metrics (--out as .json)": args.out.with_suffix(".json"),
+                         "--out": args.out},
                   inputs={"--kinematics": args.kinematics, "--weights": args.weights})
     from training.estimate import estimate, write_estimate  # imports torch
 
